@@ -1,0 +1,577 @@
+"""Discovery of time-delayed causes: Algorithm 1 of Liang & Boularias (IROS 2020).
+
+Read top to bottom, as the paper's algorithm::
+
+    1. screening   for every variable X (each attribute's next value, and the reward):
+                   choose Markov parents pa(X) among {attributes at t, action}, estimate
+                   H(X | pa(X)) and open X when it exceeds epsilon            (lines 2-8)
+    2. search      for an open X, for every attribute O^i: candidate balls (c, r),
+                   refined by gradient descent on the relaxed H(X | pa(X), M(c, r))
+                   where M(c, r)_t = "O^i visited Ball(c, r) before t"        (lines 12-23)
+    3. memory      the best ball over all attributes becomes a memory unit M^(k),
+                   pa(X) <- pa(X) + {M^(k)}, repeat until H < epsilon, the held-out
+                   gain is too small, or max_parents is reached                (lines 24-27)
+
+What this adds to the paper, each for a stated reason:
+
+* Seeds that do not depend on luck. Before gradient descent, every cell of the
+  attribute's discretisation is scored exactly as a one-cell latch (a few matrix
+  products); the best cells seed the descent beside the paper's random centres.
+  A cause visited in 1 % of episodes is then found whenever the data shows it.
+* Honest estimates. Parents are chosen greedily by held-out cross-entropy, so a
+  distractor that does not help prediction does not dilute the counts; and a new
+  unit is kept only if its gain holds on held-out episodes (the guard against
+  spurious units: a reward of pure noise yields none).
+* A clean ball. The winner is re-centred on the data points it contains, with the
+  radius half-way between its farthest inside and nearest outside point; the
+  latch it computes on the data is unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from model.data import Dataset
+from model.discretize import Discretizer
+from model.entropy import (
+    CountsEstimator,
+    Estimator,
+    ParentColumn,
+    TargetModel,
+    group_ids,
+    make_estimator,
+    plugin_conditional_entropy,
+)
+from model.errors import ConfigError, DatasetError
+from model.graph import CausalGraph, Variable
+from model.memory import MemoryUnit, latch_trace
+from model.progress import ProgressCallback, silent
+
+REWARD = "reward"
+ACTION = "action"
+
+
+@dataclass(frozen=True)
+class DiscoveryConfig:
+    """Options of discovery; the CLI flags and the HTTP job config are these fields."""
+
+    seed: int = 0
+    """Seed of every random choice (episode split, subsamples, random centres)."""
+    estimator: Literal["counts", "kde"] = "counts"
+    """Conditional-entropy estimator: frequency counts or the Laplace KDE of eq. 1."""
+    epsilon: float = 1e-4
+    """A variable whose H(X | pa(X)) exceeds this (nats) is searched for hidden causes."""
+    min_information_gain: float = 5e-5
+    """A new memory unit must lower the held-out cross-entropy by at least this (nats)."""
+    significance: float = 2.5
+    """A held-out gain must also exceed this many standard errors (clustered by episode)."""
+    parent_significance: float = 1.0
+    """Standard errors a Markov parent's held-out gain must exceed (a needless parent costs
+    little, a missed one leaves stochasticity unexplained, so this is laxer)."""
+    max_parents: int = 6
+    """At most this many memory units per variable."""
+    bins: int | None = None
+    """Equal-width bins per dimension for continuous values; None derives cells from the data."""
+    reward_bins: int = 10
+    """Bins for a reward with more than 20 distinct values."""
+    select_parents: bool = True
+    """Choose Markov parents by held-out cross-entropy (False: all attributes and the action)."""
+    holdout_fraction: float = 0.3
+    """Share of episodes held out to validate each new unit and to select parents."""
+    restarts: int = 12
+    """Random centres (drawn from the attribute's data distribution) per attribute and round."""
+    cell_seeds: int = 6
+    """Best one-cell latches (exact scan) that also seed the gradient descent."""
+    iterations: int = 30
+    """Gradient steps on the relaxed conditional entropy."""
+    learning_rate: float = 0.05
+    """Adam step size, in cell units."""
+    temperature: tuple[float, float] = (0.3, 0.03)
+    """Sigmoid temperature of the relaxed ball membership, annealed from first to second (cell units)."""
+    max_search_steps: int = 2000
+    """The gradient phase runs on at most this many relevant steps (exact scoring uses all)."""
+    kde_bandwidth: float = 4.0
+    """Bandwidth w of the Laplace kernel (inverse cell units), estimator 'kde' only."""
+    kde_max_points: int = 1500
+    """Subsample size of the KDE estimator."""
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, bool, str]] = [
+            ("estimator", self.estimator in ("counts", "kde"), "must be 'counts' or 'kde'"),
+            ("epsilon", self.epsilon >= 0, "must be >= 0"),
+            ("min_information_gain", self.min_information_gain >= 0, "must be >= 0"),
+            ("max_parents", self.max_parents >= 0, "must be >= 0"),
+            ("significance", self.significance >= 0, "must be >= 0"),
+            ("parent_significance", self.parent_significance >= 0, "must be >= 0"),
+            ("holdout_fraction", 0.0 < self.holdout_fraction < 1.0, "must be in (0, 1)"),
+            ("restarts", self.restarts >= 0, "must be >= 0"),
+            ("cell_seeds", self.cell_seeds >= 0, "must be >= 0"),
+            ("iterations", self.iterations >= 0, "must be >= 0"),
+            ("learning_rate", self.learning_rate > 0, "must be > 0"),
+            ("max_search_steps", self.max_search_steps >= 10, "must be >= 10"),
+            ("reward_bins", self.reward_bins >= 2, "must be >= 2"),
+            ("temperature", len(self.temperature) == 2 and min(self.temperature) > 0, "two positive numbers"),
+        ]
+        if self.bins is not None:
+            checks.append(("bins", self.bins >= 1, "must be >= 1"))
+        for name, ok, message in checks:
+            if not ok:
+                raise ConfigError(message, field=name)
+        if self.restarts + self.cell_seeds == 0:
+            raise ConfigError("restarts + cell_seeds must be >= 1", field="restarts")
+
+    def to_json(self) -> dict[str, Any]:
+        doc = dataclasses.asdict(self)
+        doc["temperature"] = list(self.temperature)
+        return doc
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> DiscoveryConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(doc) - known
+        if unknown:
+            raise ConfigError(f"unknown option(s) {sorted(unknown)}", field="config")
+        values = dict(doc)
+        if "temperature" in values:
+            temp = values["temperature"]
+            if not isinstance(temp, list | tuple) or len(temp) != 2:
+                raise ConfigError("must be a list of two numbers", field="temperature")
+            values["temperature"] = (float(temp[0]), float(temp[1]))
+        try:
+            return cls(**values)
+        except TypeError as exc:
+            raise ConfigError(str(exc), field="config") from None
+
+
+# -- features ---------------------------------------------------------------------------------------
+@dataclass
+class _Features:
+    """Per-step views of the dataset that the estimators read."""
+
+    parents: dict[str, ParentColumn]
+    """Candidate Markov parents at time t: every attribute and the action."""
+    targets: dict[str, np.ndarray]
+    """``(N,)`` codes of each variable to explain: attributes at t+1, the reward at t."""
+    discretizers: dict[str, Discretizer]
+    step_rows: np.ndarray
+    """``(N,)`` flat observation row of o_t for every step."""
+
+
+def _features(ds: Dataset, config: DiscoveryConfig) -> _Features:
+    rows = ds.current_obs_rows()
+    parents: dict[str, ParentColumn] = {}
+    targets: dict[str, np.ndarray] = {}
+    discretizers: dict[str, Discretizer] = {}
+    for spec in ds.attributes:
+        values = ds.observations[spec.name]
+        disc = Discretizer.fit(values, config.bins)
+        discretizers[spec.name] = disc
+        codes = disc.codes(values)
+        parents[spec.name] = ParentColumn(spec.name, codes[rows], values[rows] / disc.spacing, discrete=False)
+        targets[spec.name] = codes[rows + 1]
+    if ds.action_space.discrete:
+        parents[ACTION] = ParentColumn(ACTION, ds.actions, ds.actions[:, None].astype(np.float64), discrete=True)
+    else:
+        disc = Discretizer.fit(ds.actions, config.bins)
+        parents[ACTION] = ParentColumn(ACTION, disc.codes(ds.actions), ds.actions / disc.spacing, discrete=False)
+    rewards = ds.rewards
+    distinct = np.unique(rewards)
+    if distinct.size <= 20:
+        targets[REWARD] = np.searchsorted(distinct, rewards).astype(np.int64)
+    else:
+        targets[REWARD] = Discretizer.fit(rewards, config.reward_bins).codes(rewards)
+    return _Features(parents, targets, discretizers, rows)
+
+
+def _split_episodes(ds: Dataset, fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Flat step indices of the fit and held-out episodes."""
+    if ds.n_episodes < 2:
+        raise DatasetError("discovery needs at least two episodes (one is held out)", field="trajectories")
+    order = rng.permutation(ds.n_episodes)
+    n_val = min(max(1, int(round(fraction * ds.n_episodes))), ds.n_episodes - 1)
+    val = np.zeros(ds.n_episodes, dtype=bool)
+    val[order[:n_val]] = True
+    episode, _ = ds.step_index()
+    steps = np.arange(ds.n_steps)
+    return steps[~val[episode]], steps[val[episode]]
+
+
+# -- the search for one ball --------------------------------------------------------------------------
+@dataclass
+class _Candidate:
+    attribute: str
+    center: np.ndarray
+    """In cell units (observations / spacing)."""
+    radius: float
+    """In cell units."""
+    entropy: float
+    """Exact H(X | pa(X), M) on the fit episodes."""
+
+
+class _History:
+    """Padded past observations of one attribute for a set of steps: the latch's input."""
+
+    def __init__(self, ds: Dataset, points: np.ndarray, steps: np.ndarray) -> None:
+        episode, time = ds.step_index()
+        self.episodes, local = np.unique(episode[steps], return_inverse=True)
+        self.local = local.reshape(-1)
+        self.time = time[steps]
+        offsets = ds.obs_offsets
+        t_max = int(self.time.max()) if self.time.size else 0
+        dim = points.shape[1]
+        padded = np.full((self.episodes.shape[0], t_max + 1, dim), 1e6, dtype=np.float32)
+        for row, ep in enumerate(self.episodes):
+            start = offsets[ep]
+            length = min(int(ds.episode_lengths[ep]) + 1, t_max + 1)
+            padded[row, :length] = points[start:start + length]
+        self.padded = torch.from_numpy(padded)
+
+    def min_distance(self, centers: torch.Tensor) -> torch.Tensor:
+        """``(K, d) -> (K, S)``: min_{t' < t_s} ||o_t' - c_k||, 1e6 at t_s = 0 (M_0 = 0).
+
+        The minimiser is found without autograd; the distance is then recomputed at it,
+        which has the same value and the same (sub)gradient at a fraction of the cost.
+        """
+        K = centers.shape[0]
+        E, T1, d = self.padded.shape
+        local = torch.from_numpy(self.local)
+        time = torch.from_numpy(self.time)
+        with torch.no_grad():
+            diff = self.padded.reshape(1, E * T1, d) - centers.detach().reshape(K, 1, d)
+            squared = (diff * diff).sum(-1).reshape(K, E, T1)
+            argmin = torch.cummin(squared, dim=2).indices  # (K, E, T1): argmin over 0..t
+            # Exclusive: the latch at t has seen o_0 .. o_{t-1}.
+            where = argmin[:, local, (time - 1).clamp(min=0)]  # (K, S)
+        nearest = self.padded[local.unsqueeze(0).expand(K, -1), where]  # (K, S, d)
+        distance = torch.sqrt(((nearest - centers.unsqueeze(1)) ** 2).sum(-1) + 1e-12)
+        return torch.where(time.unsqueeze(0) > 0, distance, torch.full_like(distance, 1e6))
+
+    def first_visits(self, cell_codes: np.ndarray, ds: Dataset, n_cells: int) -> np.ndarray:
+        """``(E, C)`` first time each cell is visited in each of the steps' episodes (large if never)."""
+        offsets = ds.obs_offsets
+        first = np.full((self.episodes.shape[0], n_cells), np.iinfo(np.int64).max, dtype=np.int64)
+        for row, ep in enumerate(self.episodes):
+            codes = cell_codes[offsets[ep]:offsets[ep + 1]]
+            times = np.arange(codes.shape[0])
+            np.minimum.at(first[row], codes, times)
+        return first
+
+
+def _exact_bits(history: _History, centers: np.ndarray, radii: np.ndarray) -> torch.Tensor:
+    chunks = []
+    for start in range(0, centers.shape[0], 32):
+        c = torch.from_numpy(centers[start:start + 32].astype(np.float32))
+        d = history.min_distance(c)
+        r = torch.from_numpy(radii[start:start + 32].astype(np.float32)).unsqueeze(1)
+        chunks.append((d <= r).to(torch.float64))
+    return torch.cat(chunks, dim=0)
+
+
+def _search_attribute(
+    ds: Dataset,
+    attribute: str,
+    points: np.ndarray,
+    cell_codes: np.ndarray,
+    target: TargetModel,
+    gradient_target: TargetModel,
+    fit_rows: np.ndarray,
+    config: DiscoveryConfig,
+    rng: np.random.Generator,
+    generator: torch.Generator,
+) -> list[_Candidate]:
+    """Candidate balls over one attribute, scored exactly on ``target``'s steps."""
+    history = _History(ds, points, target.steps)
+    # Exact scan of one-cell latches: the seeds that do not depend on luck.
+    cells, cell_index = np.unique(cell_codes, return_inverse=True)
+    cell_index = cell_index.reshape(-1)
+    centres_of_cells = np.zeros((cells.shape[0], points.shape[1]))
+    np.add.at(centres_of_cells, cell_index, points)
+    centres_of_cells /= np.bincount(cell_index, minlength=cells.shape[0])[:, None]
+    seeds: list[tuple[np.ndarray, float]] = []
+    if config.cell_seeds > 0:
+        first = history.first_visits(cell_index, ds, cells.shape[0])
+        scores = np.empty(cells.shape[0])
+        for start in range(0, cells.shape[0], 256):
+            visited = first[history.local, start:start + 256] < history.time[:, None]  # (S, C)
+            bits = torch.from_numpy(visited.T.astype(np.float64))
+            scores[start:start + 256] = target.entropy_with(bits).numpy()
+        for c in np.argsort(scores, kind="stable")[: config.cell_seeds]:
+            seeds.append((centres_of_cells[c], 0.5))
+    # The paper's seeds: centres drawn from P(O^i) (a data point plus Laplace jitter, eq. 3),
+    # radii uniform in (0, radius of the attribute's range).
+    lo, hi = points[fit_rows].min(axis=0), points[fit_rows].max(axis=0)
+    range_radius = max(float(np.linalg.norm(hi - lo)) / 2.0, 1.0)
+    for _ in range(config.restarts):
+        row = fit_rows[rng.integers(fit_rows.shape[0])]
+        jitter = rng.laplace(0.0, 1.0 / config.kde_bandwidth, size=points.shape[1])
+        seeds.append((points[row] + jitter, float(rng.uniform(0.05, range_radius))))
+    init_centres = np.array([s[0] for s in seeds])
+    init_radii = np.array([s[1] for s in seeds])
+    refined_centres, refined_radii = init_centres, init_radii
+    if config.iterations > 0:
+        refined_centres, refined_radii = _gradient_descent(
+            ds, points, gradient_target, init_centres, init_radii, config, generator
+        )
+    centres = np.concatenate([init_centres, refined_centres])
+    radii = np.concatenate([init_radii, refined_radii])
+    exact = target.entropy_with(_exact_bits(history, centres, radii)).numpy()
+    return [_Candidate(attribute, centres[k], float(radii[k]), float(exact[k])) for k in range(centres.shape[0])]
+
+
+def _gradient_descent(
+    ds: Dataset,
+    points: np.ndarray,
+    target: TargetModel,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    config: DiscoveryConfig,
+    generator: torch.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimise the relaxed H(X | pa(X), O^i in Ball(c, r)) over (c, r), all candidates at once."""
+    history = _History(ds, points, target.steps)
+    params = torch.tensor(np.concatenate([centres, radii[:, None]], axis=1), dtype=torch.float32)
+    params.requires_grad_(True)
+    # Adam, written out (Kingma & Ba 2015, Algorithm 1) to keep torch.optim's import cost off this path.
+    first = torch.zeros_like(params)
+    second = torch.zeros_like(params)
+    beta1, beta2 = 0.9, 0.999
+    t0, t1 = config.temperature
+    for step in range(config.iterations):
+        tau = t0 * (t1 / t0) ** (step / max(config.iterations - 1, 1))
+        c, r = params[:, :-1], params[:, -1]
+        # Relaxed membership of the latch: sigmoid((r - min_{t'<t} ||o_t' - c||) / tau),
+        # a smooth stand-in for the paper's exp(-w (min dist - r)) relaxation.
+        soft = torch.sigmoid((r.unsqueeze(1) - history.min_distance(c)) / tau)
+        loss = target.entropy_with(soft.to(torch.float64)).sum()
+        (grad,) = torch.autograd.grad(loss, params)
+        with torch.no_grad():
+            first.mul_(beta1).add_(grad, alpha=1 - beta1)
+            second.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+            m_hat = first / (1 - beta1 ** (step + 1))
+            v_hat = second / (1 - beta2 ** (step + 1))
+            params.sub_(config.learning_rate * m_hat / (v_hat.sqrt() + 1e-8))
+            params[:, -1].clamp_(min=0.02)
+    out = params.detach().numpy().astype(np.float64)
+    return out[:, :-1], out[:, -1]
+
+
+def _max_margin_ball(points: np.ndarray, center: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
+    """Re-centre a ball on the distinct points it holds, radius half-way to the nearest outsider."""
+    distinct = np.unique(points, axis=0)
+    inside = np.linalg.norm(distinct - center, axis=1) <= radius
+    if not inside.any() or inside.all():
+        return center, radius
+    new_center = distinct[inside].mean(axis=0)
+    d = np.linalg.norm(distinct - new_center, axis=1)
+    r_in, r_out = d[inside].max(), d[~inside].min()
+    if r_in >= r_out:
+        return center, radius
+    return new_center, float((r_in + r_out) / 2.0)
+
+
+# -- Algorithm 1 ----------------------------------------------------------------------------------------
+def discover(
+    dataset: Dataset, config: DiscoveryConfig | None = None, progress: ProgressCallback = silent
+) -> CausalGraph:
+    """Find memory units that explain the stochastic variables of ``dataset``; returns the causal graph."""
+    config = config or DiscoveryConfig()
+    rng = np.random.default_rng(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    estimator: Estimator = make_estimator(
+        config.estimator, kde_bandwidth=config.kde_bandwidth, kde_max_points=config.kde_max_points
+    )
+    feats = _features(dataset, config)
+    fit_steps, val_steps = _split_episodes(dataset, config.holdout_fraction, rng)
+    all_steps = np.arange(dataset.n_steps)
+    variables = [a.name for a in dataset.attributes] + [REWARD]
+    candidates_of_parents = [a.name for a in dataset.attributes] + [ACTION]
+    progress("screening", 0.0, "estimating H(X | O_t, A_t) for every variable")
+
+    # 1. Screening (Algorithm 1, lines 2-8).
+    markov_parents: dict[str, list[str]] = {}
+    entropy_markov: dict[str, float] = {}
+    open_list: list[str] = []
+    for index, var in enumerate(variables):
+        x = feats.targets[var]
+        if config.select_parents:
+            # Structure by the counts score for either estimator: its held-out scores are exact
+            # and cheap, while the KDE's come from a subsample with a wide standard error.
+            parents = _select_parents(
+                dataset, CountsEstimator(), x, feats, candidates_of_parents, fit_steps, val_steps, config
+            )
+        else:
+            parents = list(candidates_of_parents)
+        markov_parents[var] = parents
+        h = estimator.prepare(x, [feats.parents[p] for p in parents], all_steps, rng).entropy()
+        entropy_markov[var] = h
+        if h > config.epsilon:
+            open_list.append(var)
+        progress("screening", 0.1 * (index + 1) / len(variables), f"H({var} | {', '.join(parents) or '-'}) = {h:.4g}")
+
+    # 2-3. Search and memory units (lines 9-27).
+    units: list[MemoryUnit] = []
+    memory_columns: dict[str, ParentColumn] = {}
+    memory_of: dict[str, list[str]] = {var: [] for var in variables}
+    entropy_final = dict(entropy_markov)
+    log: list[dict[str, Any]] = []
+    for v_index, var in enumerate(open_list):
+        x = feats.targets[var]
+        base = [feats.parents[p] for p in markov_parents[var]]
+        h_all = entropy_markov[var]
+        for round_index in range(config.max_parents):
+            share = 0.1 + 0.85 * (v_index + round_index / config.max_parents) / len(open_list)
+            progress("search", share, f"{var}: searching for memory unit {round_index + 1}")
+            columns = base + [memory_columns[m] for m in memory_of[var]]
+            target = estimator.prepare(x, columns, fit_steps, rng)
+            if target.steps.size == 0:
+                break
+            gradient_target = target
+            if target.steps.shape[0] > config.max_search_steps:
+                episode, _ = dataset.step_index()
+                keep_eps = _episodes_covering(episode[target.steps], config.max_search_steps, rng)
+                subset = fit_steps[np.isin(episode[fit_steps], keep_eps)]
+                gradient_target = estimator.prepare(x, columns, subset, rng)
+            found: list[_Candidate] = []
+            for attr in dataset.attribute_names:
+                disc = feats.discretizers[attr]
+                points = dataset.observations[attr] / disc.spacing
+                found += _search_attribute(
+                    dataset, attr, points, disc.codes(dataset.observations[attr]), target, gradient_target,
+                    feats.step_rows[fit_steps], config, rng, generator,
+                )
+            best = min(found, key=lambda cand: (round(cand.entropy, 12), cand.radius))
+            disc = feats.discretizers[best.attribute]
+            points = dataset.observations[best.attribute] / disc.spacing
+            center, radius = _max_margin_ball(points, best.center, best.radius)
+            unit_id = f"M{len(units)}"
+            candidate = MemoryUnit(unit_id, best.attribute, tuple(float(v) for v in center * disc.spacing),
+                                   float(radius * disc.spacing), var)
+            column = _memory_column(dataset, candidate, feats.step_rows)
+            # Guard against spurious units: the gain must hold on held-out episodes.
+            heldout_gain, stderr = _heldout_gain(
+                dataset, estimator, x, columns, columns + [column], fit_steps, val_steps, config.seed
+            )
+            entry = {
+                "target": var, "round": round_index, "attribute": best.attribute,
+                "center": [float(v) for v in candidate.center], "radius": float(candidate.radius),
+                "fit_gain": float(target.entropy() - best.entropy), "heldout_gain": heldout_gain,
+                "heldout_stderr": stderr,
+            }
+            if heldout_gain < max(config.min_information_gain, config.significance * stderr):
+                entry["accepted"] = False
+                log.append(entry)
+                break
+            h_after = estimator.prepare(x, columns + [column], all_steps, rng).entropy()
+            unit = dataclasses.replace(candidate, information_gain=float(h_all - h_after))
+            entry["accepted"] = True
+            log.append(entry)
+            units.append(unit)
+            memory_columns[unit_id] = column
+            memory_of[var].append(unit_id)
+            h_all = h_after
+            entropy_final[var] = h_after
+            if h_after < config.epsilon:
+                break
+    progress("done", 1.0, f"{len(units)} memory unit(s)")
+    graph_vars: list[Variable] = []
+    for spec in dataset.attributes:
+        graph_vars.append(Variable(spec.name, "attribute", tuple(markov_parents[spec.name] + memory_of[spec.name]),
+                                   dim=spec.dim))
+    graph_vars.append(Variable(ACTION, "action", ()))
+    graph_vars.append(Variable(REWARD, "reward", tuple(markov_parents[REWARD] + memory_of[REWARD])))
+    for unit in units:
+        graph_vars.append(Variable(unit.id, "memory", (unit.id, unit.attribute)))
+    return CausalGraph(
+        variables=graph_vars,
+        memory_units=units,
+        conditional_entropy={v: {"markov": entropy_markov[v], "final": entropy_final[v]} for v in variables},
+        config=config.to_json(),
+        seed=config.seed,
+        dataset_sha256=dataset.sha256,
+        diagnostics={"open": open_list, "rounds": log, "heldout_episodes": int(_count_episodes(dataset, val_steps))},
+    )
+
+
+def _select_parents(
+    ds: Dataset, estimator: Estimator, x: np.ndarray, feats: _Features, names: list[str], fit: np.ndarray,
+    val: np.ndarray, config: DiscoveryConfig,
+) -> list[str]:
+    """Greedy forward selection of Markov parents: add the parent with the best held-out
+    cross-entropy while its gain is significant (the same test as for memory units)."""
+    chosen: list[str] = []
+    while True:
+        current = [feats.parents[p] for p in chosen]
+        if plugin_conditional_entropy(x[fit], group_ids([c.codes[fit] for c in current], fit.shape[0])) <= 1e-12:
+            break  # X is already a function of the chosen parents on the fit episodes
+        scores = {}
+        for name in names:
+            if name not in chosen:
+                gain, stderr = _heldout_gain(ds, estimator, x, current, current + [feats.parents[name]], fit, val,
+                                             config.seed)
+                if gain >= max(config.min_information_gain, config.parent_significance * stderr):
+                    scores[name] = gain
+        if not scores:
+            break
+        chosen.append(max(scores, key=lambda n: (scores[n], -names.index(n))))
+    return chosen  # in selection order: the held-out back-off refines in this order
+
+
+def _heldout_gain(
+    ds: Dataset, estimator: Estimator, x: np.ndarray, before: list[ParentColumn], after: list[ParentColumn],
+    fit: np.ndarray, val: np.ndarray, seed: int,
+) -> tuple[float, float]:
+    """Held-out drop in cross-entropy from ``before`` to ``after`` parents, and its standard
+    error with steps clustered by episode (steps of one episode are not independent)."""
+    a = estimator.heldout(x, before, fit, val, seed)
+    b = estimator.heldout(x, after, fit, val, seed)
+    diff = a.losses - b.losses
+    total = a.weights.sum()
+    gain = float((a.weights * diff).sum() / total)
+    episode, _ = ds.step_index()
+    clusters = np.unique(episode[a.steps], return_inverse=True)[1].reshape(-1)
+    residual = np.bincount(clusters, weights=a.weights * (diff - gain))
+    return gain, float(np.sqrt((residual**2).sum()) / total)
+
+
+def _memory_column(ds: Dataset, unit: MemoryUnit, step_rows: np.ndarray) -> ParentColumn:
+    trace = latch_trace(unit.inside(ds.observations[unit.attribute]), ds.obs_offsets)[step_rows].astype(np.int64)
+    return ParentColumn(unit.id, trace, trace[:, None].astype(np.float64), discrete=True, memory=True)
+
+
+def _episodes_covering(step_episodes: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:
+    """A random set of episodes holding about ``budget`` of the given steps."""
+    episodes, counts = np.unique(step_episodes, return_counts=True)
+    order = rng.permutation(episodes.shape[0])
+    cumulative = np.cumsum(counts[order])
+    n = int(np.searchsorted(cumulative, budget)) + 1
+    return episodes[order[:n]]
+
+
+def _count_episodes(ds: Dataset, steps: np.ndarray) -> int:
+    episode, _ = ds.step_index()
+    return int(np.unique(episode[steps]).shape[0])
+
+
+def describe(graph: CausalGraph) -> str:
+    """A short human summary of a discovered graph."""
+    lines = []
+    stochastic = [v for v, h in graph.conditional_entropy.items() if v in graph.diagnostics.get("open", [])]
+    lines.append("stochastic under a Markov model: " + (", ".join(stochastic) if stochastic else "none"))
+    for unit in graph.memory_units:
+        center = ", ".join(f"{c:.3g}" for c in unit.center)
+        lines.append(
+            f"  {unit.id}: {unit.attribute} in Ball([{center}], r={unit.radius:.3g}) explains {unit.target} "
+            f"(information gain {unit.information_gain:.4g} nats)"
+        )
+    if not graph.memory_units:
+        lines.append("  no memory unit found")
+    for var, h in graph.conditional_entropy.items():
+        mark = "" if math.isclose(h["markov"], h["final"]) else "  <- explained"
+        lines.append(f"  H({var} | parents): markov {h['markov']:.4g} -> final {h['final']:.4g} nats{mark}")
+    return "\n".join(lines)

@@ -1,0 +1,152 @@
+"""Discovery (Algorithm 1) on synthetic tasks with known hidden causes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from model.discovery import DiscoveryConfig, describe, discover
+from model.errors import ConfigError, DatasetError
+from model.graph import CausalGraph
+from model.synthetic import GridTask, SyntheticOptions, generate
+
+KDE = {"estimator": "kde", "kde_max_points": 700}
+
+
+def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
+    """For each expected cell, how many units are centred within ``tolerance`` of it."""
+    return [
+        sum(np.linalg.norm(np.array(u.center) - np.array(cell)) <= tolerance for u in graph.memory_units)
+        for cell in cells
+    ]
+
+
+@pytest.mark.parametrize("config", [{}, KDE], ids=["counts", "kde"])
+def test_gridded_painting_finds_the_bucket(config) -> None:
+    task = GridTask.painting(bucket=(1, 3, 2))
+    graph = discover(generate(task, 300, seed=1), DiscoveryConfig(seed=0, **config))
+    assert len(graph.memory_units) == 1
+    unit = graph.memory_units[0]
+    assert unit.attribute == "tool" and unit.target == "reward"
+    assert np.linalg.norm(np.array(unit.center) - np.array(task.events[0])) <= 0.5
+    assert 0 < unit.radius < 1.0  # holds the bucket cell and no neighbour
+    assert unit.id in graph.parents("reward")
+    h = graph.conditional_entropy["reward"]
+    assert h["final"] < h["markov"]
+    assert unit.information_gain == pytest.approx(h["markov"] - h["final"])
+
+
+def test_gridded_painting_counts_explains_the_reward_fully() -> None:
+    graph = discover(generate(GridTask.painting(), 300, seed=1), DiscoveryConfig(seed=0))
+    assert graph.conditional_entropy["reward"]["final"] == pytest.approx(0.0, abs=1e-12)
+    assert set(graph.parents("reward")) == {"tool", "action", "M0"}
+    assert graph.conditional_entropy["tool"]["markov"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_gridded_tire_finds_one_unit_per_nut() -> None:
+    task = GridTask.tire()
+    graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0))
+    assert len(graph.memory_units) == 4
+    assert units_near(graph, task.events) == [1, 1, 1, 1]
+    assert all(u.target == "reward" for u in graph.memory_units)
+    assert graph.conditional_entropy["reward"]["final"] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("config", [{}, KDE], ids=["counts", "kde"])
+def test_continuous_noisy_painting(config) -> None:
+    task = GridTask.painting(bucket=(3, 1, 2))
+    data = generate(task, 400, seed=2, options=SyntheticOptions(noise=0.1))
+    graph = discover(data, DiscoveryConfig(seed=0, **config))
+    assert units_near(graph, task.events) == [1]
+    assert len(graph.memory_units) == 1
+
+
+@pytest.mark.parametrize("config", [{}, KDE], ids=["counts", "kde"])
+def test_pure_noise_reward_gives_no_unit(config) -> None:
+    data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise_reward=0.05))
+    graph = discover(data, DiscoveryConfig(seed=0, **config))
+    assert "reward" in graph.diagnostics["open"]  # it is stochastic ...
+    assert graph.memory_units == []  # ... but nothing in the past explains it
+
+
+def test_distractor_neither_creates_units_nor_hides_the_cause() -> None:
+    task = GridTask.painting(bucket=(1, 1, 3))
+    data = generate(task, 400, seed=5, options=SyntheticOptions(distractor=True))
+    graph = discover(data, DiscoveryConfig(seed=0))
+    assert [u.attribute for u in graph.memory_units] == ["tool"]
+    assert units_near(graph, task.events) == [1]
+    assert "ball" not in graph.parents("reward")
+    assert "ball" not in graph.parents("tool")
+
+
+def test_a_seldom_visited_cause_is_found() -> None:
+    """The bucket sits at the far end of a corridor that random walks seldom reach."""
+    from model.memory import MemoryUnit, memory_values
+
+    task = GridTask("painting", (15, 2, 2), ((13, 1, 1),), start=(0, 0, 0))
+    data = generate(task, 3000, seed=3)
+    truth = MemoryUnit("truth", "tool", (13.0, 1.0, 1.0), 0.5, "reward")
+    latch = memory_values([truth], data.observations, data.obs_offsets)[:, 0]
+    visited = latch[data.obs_offsets[1:] - 1].mean()
+    assert visited < 0.05  # the premise: few episodes ever get there
+    graph = discover(data, DiscoveryConfig(seed=0))
+    assert units_near(graph, task.events) == [1]
+    # The paper's sampling rule alone (centres drawn from the data) misses it here.
+    paper_only = discover(data, DiscoveryConfig(seed=0, cell_seeds=0))
+    assert units_near(paper_only, task.events) == [0]
+
+
+def test_same_data_config_and_seed_give_the_same_graph() -> None:
+    data = generate(GridTask.painting(), 200, seed=7, options=SyntheticOptions(noise=0.05))
+    config = DiscoveryConfig(seed=3)
+    a, b = discover(data, config).to_json(), discover(data, config).to_json()
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    assert a["dataset_sha256"] == data.sha256 and a["seed"] == 3
+    assert DiscoveryConfig.from_json(a["config"]) == config
+
+
+def test_progress_is_reported_in_order() -> None:
+    seen: list[tuple[str, float, str]] = []
+    discover(generate(GridTask.painting(), 150, seed=1), DiscoveryConfig(seed=0),
+             lambda stage, fraction, message: seen.append((stage, fraction, message)))
+    fractions = [f for _, f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert {s for s, _, _ in seen} >= {"screening", "search", "done"}
+
+
+def test_graph_document_shape_and_summary() -> None:
+    graph = discover(generate(GridTask.painting(), 300, seed=1), DiscoveryConfig(seed=0))
+    doc = graph.to_json()
+    kinds = {v["id"]: v["kind"] for v in doc["variables"]}
+    assert kinds == {"tool": "attribute", "action": "action", "reward": "reward", "M0": "memory"}
+    assert next(v for v in doc["variables"] if v["id"] == "tool")["dim"] == 3
+    assert set(doc["memory_units"][0]) == {"id", "attribute", "center", "radius", "target", "information_gain"}
+    assert set(doc["conditional_entropy"]["reward"]) == {"markov", "final"}
+    assert CausalGraph.from_json(json.loads(json.dumps(doc))).to_json() == doc
+    text = describe(graph)
+    assert "M0" in text and "reward" in text
+    dot = graph.to_dot()
+    assert '"M0" -> "reward"' in dot and '"tool" -> "M0"' in dot
+
+
+@pytest.mark.parametrize(
+    ("options", "field"),
+    [({"estimator": "magic"}, "estimator"), ({"holdout_fraction": 1.0}, "holdout_fraction"),
+     ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts")],
+)
+def test_bad_config_is_rejected(options, field) -> None:
+    with pytest.raises(ConfigError) as info:
+        DiscoveryConfig(**options)
+    assert info.value.field == field
+
+
+def test_config_from_json_rejects_unknown_options() -> None:
+    with pytest.raises(ConfigError, match="unknown"):
+        DiscoveryConfig.from_json({"seed": 1, "epsilonn": 0.1})
+
+
+def test_single_episode_is_an_error() -> None:
+    with pytest.raises(DatasetError, match="two episodes"):
+        discover(generate(GridTask.painting(), 1, seed=0))
