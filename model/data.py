@@ -521,6 +521,10 @@ def _episode_from_json(index: int, raw: Any, attributes: list[AttributeSpec], sp
             if isinstance(a, bool) or not isinstance(a, int):
                 raise DatasetError(f"step {t}: discrete action must be an integer, got {a!r}",
                                    episode=index, field=f"{prefix}.actions")
+            assert space.n is not None
+            if not 0 <= a < space.n:
+                raise DatasetError(f"step {t}: action {a} is outside [0, {space.n})",
+                                   episode=index, field=f"{prefix}.actions")
         actions = np.asarray(actions_raw, dtype=np.int64).reshape(len(actions_raw))
     else:
         assert space.dim is not None

@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, TypeVar
 
 import numpy as np
 import torch
@@ -75,7 +76,10 @@ class DiscoveryConfig:
     """Standard errors a Markov parent's held-out gain must exceed (a needless parent costs
     little, a missed one leaves stochasticity unexplained, so this is laxer)."""
     max_parents: int = 6
-    """At most this many memory units per variable."""
+    """At most this many memory units per variable (rounds of search)."""
+    lookahead: int = 3
+    """Candidates that fail validation alone are kept for this many more rounds and validated
+    jointly with the next ones (causes that pay only together, like four lug nuts)."""
     bins: int | None = None
     """Equal-width bins per dimension for continuous values; None derives cells from the data."""
     reward_bins: int = 10
@@ -107,6 +111,7 @@ class DiscoveryConfig:
             ("epsilon", self.epsilon >= 0, "must be >= 0"),
             ("min_information_gain", self.min_information_gain >= 0, "must be >= 0"),
             ("max_parents", self.max_parents >= 0, "must be >= 0"),
+            ("lookahead", self.lookahead >= 0, "must be >= 0"),
             ("significance", self.significance >= 0, "must be >= 0"),
             ("parent_significance", self.parent_significance >= 0, "must be >= 0"),
             ("holdout_fraction", 0.0 < self.holdout_fraction < 1.0, "must be in (0, 1)"),
@@ -273,6 +278,47 @@ def _exact_bits(history: _History, centers: np.ndarray, radii: np.ndarray) -> to
     return torch.cat(chunks, dim=0)
 
 
+@dataclass
+class SearchTask:
+    """One independent piece of the search: candidate balls over one attribute."""
+
+    dataset: Dataset
+    attribute: str
+    discretizer: Discretizer
+    target: TargetModel
+    gradient_target: TargetModel
+    fit_rows: np.ndarray
+    config: DiscoveryConfig
+    seed: tuple[int, ...]
+    """Seed sequence of this piece's own generator (seed, variable, round, attribute)."""
+
+
+def run_search_task(task: SearchTask) -> list[_Candidate]:
+    """Top-level (picklable) entry point of one search piece."""
+    observations = task.dataset.observations[task.attribute]
+    return _search_attribute(
+        task.dataset, task.attribute, observations / task.discretizer.spacing, task.discretizer.codes(observations),
+        task.target, task.gradient_target, task.fit_rows, task.config, np.random.default_rng(list(task.seed)),
+    )
+
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class TaskMapper(Protocol):
+    """Runs independent search pieces; the seam a distributed executor (Ray) plugs into."""
+
+    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]: ...
+
+
+class SerialMapper:
+    """Runs every piece in this process, in order."""
+
+    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+        return [fn(item) for item in items]
+
+
 def _search_attribute(
     ds: Dataset,
     attribute: str,
@@ -283,7 +329,6 @@ def _search_attribute(
     fit_rows: np.ndarray,
     config: DiscoveryConfig,
     rng: np.random.Generator,
-    generator: torch.Generator,
 ) -> list[_Candidate]:
     """Candidate balls over one attribute, scored exactly on ``target``'s steps."""
     history = _History(ds, points, target.steps)
@@ -316,7 +361,7 @@ def _search_attribute(
     refined_centres, refined_radii = init_centres, init_radii
     if config.iterations > 0:
         refined_centres, refined_radii = _gradient_descent(
-            ds, points, gradient_target, init_centres, init_radii, config, generator
+            ds, points, gradient_target, init_centres, init_radii, config
         )
     centres = np.concatenate([init_centres, refined_centres])
     radii = np.concatenate([init_radii, refined_radii])
@@ -331,7 +376,6 @@ def _gradient_descent(
     centres: np.ndarray,
     radii: np.ndarray,
     config: DiscoveryConfig,
-    generator: torch.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Minimise the relaxed H(X | pa(X), O^i in Ball(c, r)) over (c, r), all candidates at once."""
     history = _History(ds, points, target.steps)
@@ -377,12 +421,19 @@ def _max_margin_ball(points: np.ndarray, center: np.ndarray, radius: float) -> t
 
 # -- Algorithm 1 ----------------------------------------------------------------------------------------
 def discover(
-    dataset: Dataset, config: DiscoveryConfig | None = None, progress: ProgressCallback = silent
+    dataset: Dataset,
+    config: DiscoveryConfig | None = None,
+    progress: ProgressCallback = silent,
+    mapper: TaskMapper | None = None,
 ) -> CausalGraph:
-    """Find memory units that explain the stochastic variables of ``dataset``; returns the causal graph."""
+    """Find memory units that explain the stochastic variables of ``dataset``; returns the causal graph.
+
+    ``mapper`` runs the independent searches (one per attribute and round); the default runs
+    them in this process. Any mapper gives the same graph.
+    """
     config = config or DiscoveryConfig()
+    mapper = mapper or SerialMapper()
     rng = np.random.default_rng(config.seed)
-    generator = torch.Generator().manual_seed(config.seed)
     estimator: Estimator = make_estimator(
         config.estimator, kde_bandwidth=config.kde_bandwidth, kde_max_points=config.kde_max_points
     )
@@ -424,10 +475,15 @@ def discover(
         x = feats.targets[var]
         base = [feats.parents[p] for p in markov_parents[var]]
         h_all = entropy_markov[var]
+        # Candidates found but not yet validated. A single lug nut explains little on its own;
+        # four explain everything: rejected candidates are kept for `lookahead` more rounds
+        # and validated jointly with the next ones.
+        pending: list[tuple[MemoryUnit, ParentColumn, dict[str, Any]]] = []
         for round_index in range(config.max_parents):
             share = 0.1 + 0.85 * (v_index + round_index / config.max_parents) / len(open_list)
             progress("search", share, f"{var}: searching for memory unit {round_index + 1}")
-            columns = base + [memory_columns[m] for m in memory_of[var]]
+            accepted_columns = base + [memory_columns[m] for m in memory_of[var]]
+            columns = accepted_columns + [column for _, column, _ in pending]
             target = estimator.prepare(x, columns, fit_steps, rng)
             if target.steps.size == 0:
                 break
@@ -437,46 +493,49 @@ def discover(
                 keep_eps = _episodes_covering(episode[target.steps], config.max_search_steps, rng)
                 subset = fit_steps[np.isin(episode[fit_steps], keep_eps)]
                 gradient_target = estimator.prepare(x, columns, subset, rng)
-            found: list[_Candidate] = []
-            for attr in dataset.attribute_names:
-                disc = feats.discretizers[attr]
-                points = dataset.observations[attr] / disc.spacing
-                found += _search_attribute(
-                    dataset, attr, points, disc.codes(dataset.observations[attr]), target, gradient_target,
-                    feats.step_rows[fit_steps], config, rng, generator,
-                )
+            # The attributes are searched independently (each with its own seeded generator),
+            # so a mapper may run them in parallel with results identical to a serial run.
+            tasks = [
+                SearchTask(dataset, attr, feats.discretizers[attr], target, gradient_target,
+                           feats.step_rows[fit_steps], config, (config.seed, v_index, round_index, a_index))
+                for a_index, attr in enumerate(dataset.attribute_names)
+            ]
+            found = [cand for result in mapper.map(run_search_task, tasks) for cand in result]
             best = min(found, key=lambda cand: (round(cand.entropy, 12), cand.radius))
             disc = feats.discretizers[best.attribute]
             points = dataset.observations[best.attribute] / disc.spacing
             center, radius = _max_margin_ball(points, best.center, best.radius)
-            unit_id = f"M{len(units)}"
-            candidate = MemoryUnit(unit_id, best.attribute, tuple(float(v) for v in center * disc.spacing),
-                                   float(radius * disc.spacing), var)
+            candidate = MemoryUnit(f"M{len(units) + len(pending)}", best.attribute,
+                                   tuple(float(v) for v in center * disc.spacing), float(radius * disc.spacing), var)
             column = _memory_column(dataset, candidate, feats.step_rows)
-            # Guard against spurious units: the gain must hold on held-out episodes.
-            heldout_gain, stderr = _heldout_gain(
-                dataset, estimator, x, columns, columns + [column], fit_steps, val_steps, config.seed
-            )
-            entry = {
+            entry: dict[str, Any] = {
                 "target": var, "round": round_index, "attribute": best.attribute,
                 "center": [float(v) for v in candidate.center], "radius": float(candidate.radius),
-                "fit_gain": float(target.entropy() - best.entropy), "heldout_gain": heldout_gain,
-                "heldout_stderr": stderr,
+                "fit_gain": float(target.entropy() - best.entropy),
             }
+            log.append(entry)
+            pending.append((candidate, column, entry))
+            # Guard against spurious units: the gain of the pending units must hold on held-out episodes.
+            heldout_gain, stderr = _heldout_gain(
+                dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
+            )
+            entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
             if heldout_gain < max(config.min_information_gain, config.significance * stderr):
                 entry["accepted"] = False
-                log.append(entry)
-                break
-            h_after = estimator.prepare(x, columns + [column], all_steps, rng).entropy()
-            unit = dataclasses.replace(candidate, information_gain=float(h_all - h_after))
-            entry["accepted"] = True
-            log.append(entry)
-            units.append(unit)
-            memory_columns[unit_id] = column
-            memory_of[var].append(unit_id)
-            h_all = h_after
-            entropy_final[var] = h_after
-            if h_after < config.epsilon:
+                if len(pending) > config.lookahead or best.entropy <= 1e-12:
+                    break
+                continue
+            for unit, unit_column, unit_entry in pending:
+                h_after = estimator.prepare(x, accepted_columns + [unit_column], all_steps, rng).entropy()
+                units.append(dataclasses.replace(unit, information_gain=float(h_all - h_after)))
+                unit_entry["accepted"] = True
+                memory_columns[unit.id] = unit_column
+                memory_of[var].append(unit.id)
+                accepted_columns = accepted_columns + [unit_column]
+                h_all = h_after
+            pending = []
+            entropy_final[var] = h_all
+            if h_all < config.epsilon:
                 break
     progress("done", 1.0, f"{len(units)} memory unit(s)")
     graph_vars: list[Variable] = []

@@ -1,0 +1,93 @@
+"""Discovery cost versus dataset size (wall time and peak memory), painting and tire.
+
+    python bench/discovery.py [--sizes 10000 100000 1000000] [--tasks painting tire] [--quick]
+
+Each run is a fresh subprocess, so its peak resident memory (ru_maxrss) is its own.
+The data are the gridded synthetic tasks of ``model.synthetic`` (random exploration,
+100-step episodes). Prints a table and writes ``bench/results/discovery.json``.
+Targets from the issue (2 cores): painting 50k steps < 2 s, tire 100k steps < 10 s,
+cost growing linearly with steps (log-log slope about 1 or below).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results" / "discovery.json"
+
+CHILD = r"""
+import json, resource, sys, time
+import numpy as np
+from model.discovery import DiscoveryConfig, discover
+from model.synthetic import GridTask, generate
+task_name, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+task = GridTask.painting() if task_name == "painting" else GridTask.tire()
+# Episodes end early on success: draw enough episodes, then keep the first `steps` worth.
+probe = generate(task, 200, seed=seed)
+per_episode = probe.n_steps / probe.n_episodes
+episodes = max(2, int(round(steps / per_episode)))
+data = generate(task, episodes, seed=seed)
+start = time.perf_counter()
+graph = discover(data, DiscoveryConfig(seed=0))
+wall = time.perf_counter() - start
+cells = [list(map(float, e)) for e in task.events]
+found = sum(any(np.linalg.norm(np.array(u.center) - np.array(c)) <= 0.5 for u in graph.memory_units) for c in cells)
+print(json.dumps({"task": task_name, "steps": data.n_steps, "episodes": data.n_episodes, "wall_s": wall,
+                  "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "units": len(graph.memory_units), "causes_found": found, "causes": len(cells)}))
+"""
+
+
+def run(task: str, steps: int, seed: int) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, task, str(steps), str(seed)], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parent.parent)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def slope(rows: list[dict]) -> float | None:
+    if len(rows) < 2:
+        return None
+    xs = [math.log(r["steps"]) for r in rows]
+    ys = [math.log(r["wall_s"]) for r in rows]
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum((x - mx) ** 2 for x in xs)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 50_000, 100_000, 1_000_000])
+    parser.add_argument("--tasks", nargs="+", default=["painting", "tire"])
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="sizes 10k and 50k only")
+    args = parser.parse_args()
+    sizes = [10_000, 50_000] if args.quick else args.sizes
+    rows = []
+    print(f"{'task':9} {'steps':>9} {'episodes':>8} {'wall s':>8} {'peak MiB':>9} {'units':>5} {'found':>7}")
+    for task in args.tasks:
+        for size in sizes:
+            row = run(task, size, args.seed)
+            rows.append(row)
+            print(f"{row['task']:9} {row['steps']:9d} {row['episodes']:8d} {row['wall_s']:8.2f} "
+                  f"{row['peak_rss_mib']:9.0f} {row['units']:5d} {row['causes_found']:>3}/{row['causes']}")
+    slopes = {t: slope([r for r in rows if r["task"] == t]) for t in args.tasks}
+    for task, value in slopes.items():
+        print(f"log-log slope of wall time vs steps, {task}: {value:.2f}" if value is not None else "")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps({
+        "command": "python " + " ".join(sys.argv), "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count(),
+                    "platform": platform.platform()},
+        "rows": rows, "loglog_slope": slopes,
+    }, indent=2))
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()
