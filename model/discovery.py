@@ -467,76 +467,35 @@ def discover(
 
     # 2-3. Search and memory units (lines 9-27).
     units: list[MemoryUnit] = []
-    memory_columns: dict[str, ParentColumn] = {}
     memory_of: dict[str, list[str]] = {var: [] for var in variables}
     entropy_final = dict(entropy_markov)
     log: list[dict[str, Any]] = []
+    context = _SearchContext(dataset, config, estimator, feats, fit_steps, val_steps, rng, mapper)
     for v_index, var in enumerate(open_list):
-        x = feats.targets[var]
-        base = [feats.parents[p] for p in markov_parents[var]]
-        h_all = entropy_markov[var]
-        # Candidates found but not yet validated. A single lug nut explains little on its own;
-        # four explain everything: rejected candidates are kept for `lookahead` more rounds
-        # and validated jointly with the next ones.
-        pending: list[tuple[MemoryUnit, ParentColumn, dict[str, Any]]] = []
-        for round_index in range(config.max_parents):
-            share = 0.1 + 0.85 * (v_index + round_index / config.max_parents) / len(open_list)
-            progress("search", share, f"{var}: searching for memory unit {round_index + 1}")
-            accepted_columns = base + [memory_columns[m] for m in memory_of[var]]
-            columns = accepted_columns + [column for _, column, _ in pending]
-            target = estimator.prepare(x, columns, fit_steps, rng)
-            if target.steps.size == 0:
-                break
-            gradient_target = target
-            if target.steps.shape[0] > config.max_search_steps:
-                episode, _ = dataset.step_index()
-                keep_eps = _episodes_covering(episode[target.steps], config.max_search_steps, rng)
-                subset = fit_steps[np.isin(episode[fit_steps], keep_eps)]
-                gradient_target = estimator.prepare(x, columns, subset, rng)
-            # The attributes are searched independently (each with its own seeded generator),
-            # so a mapper may run them in parallel with results identical to a serial run.
-            tasks = [
-                SearchTask(dataset, attr, feats.discretizers[attr], target, gradient_target,
-                           feats.step_rows[fit_steps], config, (config.seed, v_index, round_index, a_index))
-                for a_index, attr in enumerate(dataset.attribute_names)
-            ]
-            found = [cand for result in mapper.map(run_search_task, tasks) for cand in result]
-            best = min(found, key=lambda cand: (round(cand.entropy, 12), cand.radius))
-            disc = feats.discretizers[best.attribute]
-            points = dataset.observations[best.attribute] / disc.spacing
-            center, radius = _max_margin_ball(points, best.center, best.radius)
-            candidate = MemoryUnit(f"M{len(units) + len(pending)}", best.attribute,
-                                   tuple(float(v) for v in center * disc.spacing), float(radius * disc.spacing), var)
-            column = _memory_column(dataset, candidate, feats.step_rows)
-            entry: dict[str, Any] = {
-                "target": var, "round": round_index, "attribute": best.attribute,
-                "center": [float(v) for v in candidate.center], "radius": float(candidate.radius),
-                "fit_gain": float(target.entropy() - best.entropy),
-            }
-            log.append(entry)
-            pending.append((candidate, column, entry))
-            # Guard against spurious units: the gain of the pending units must hold on held-out episodes.
-            heldout_gain, stderr = _heldout_gain(
-                dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
-            )
-            entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
-            if heldout_gain < max(config.min_information_gain, config.significance * stderr):
-                entry["accepted"] = False
-                if len(pending) > config.lookahead or best.entropy <= 1e-12:
-                    break
-                continue
-            for unit, unit_column, unit_entry in pending:
-                h_after = estimator.prepare(x, accepted_columns + [unit_column], all_steps, rng).entropy()
-                units.append(dataclasses.replace(unit, information_gain=float(h_all - h_after)))
-                unit_entry["accepted"] = True
-                memory_columns[unit.id] = unit_column
-                memory_of[var].append(unit.id)
-                accepted_columns = accepted_columns + [unit_column]
-                h_all = h_after
-            pending = []
-            entropy_final[var] = h_all
-            if h_all < config.epsilon:
-                break
+        def report(fraction: float, message: str, v_index: int = v_index) -> None:
+            progress("search", 0.1 + 0.85 * (v_index + fraction) / len(open_list), message)
+
+        found, h_final, rounds = _search_variable(context, var, v_index, markov_parents[var], len(units), report)
+        if found and config.select_parents:
+            # The Markov parents were chosen before any memory existed; with the memory in
+            # hand a parent can become informative (the brush's position matters once we know
+            # it is loaded). Re-select them given the units, and search again if they changed.
+            fixed = [column for _, column in found]
+            reselected = _select_parents(dataset, CountsEstimator(), feats.targets[var], feats,
+                                         candidates_of_parents, fit_steps, val_steps, config, fixed=fixed)
+            if set(reselected) != set(markov_parents[var]):
+                log += [dict(entry, superseded=True) for entry in rounds]
+                markov_parents[var] = reselected
+                x_parents = [feats.parents[p] for p in reselected]
+                entropy_markov[var] = estimator.prepare(feats.targets[var], x_parents, all_steps, rng).entropy()
+                found, h_final, rounds = _search_variable(
+                    context, var, v_index, reselected, len(units), report
+                )
+        log += rounds
+        for unit, _ in found:
+            units.append(unit)
+            memory_of[var].append(unit.id)
+        entropy_final[var] = h_final if found else entropy_markov[var]
     progress("done", 1.0, f"{len(units)} memory unit(s)")
     graph_vars: list[Variable] = []
     for spec in dataset.attributes:
@@ -557,15 +516,102 @@ def discover(
     )
 
 
+@dataclass
+class _SearchContext:
+    dataset: Dataset
+    config: DiscoveryConfig
+    estimator: Estimator
+    feats: _Features
+    fit_steps: np.ndarray
+    val_steps: np.ndarray
+    rng: np.random.Generator
+    mapper: TaskMapper
+
+
+def _search_variable(
+    ctx: _SearchContext, var: str, v_index: int, markov: list[str], first_id: int,
+    report: Callable[[float, str], None],
+) -> tuple[list[tuple[MemoryUnit, ParentColumn]], float, list[dict[str, Any]]]:
+    """Lines 9-27 of Algorithm 1 for one open variable: returns the accepted units with
+    their latch columns, H(X | pa(X)) on all steps after them, and the log of every round."""
+    dataset, config, estimator, feats = ctx.dataset, ctx.config, ctx.estimator, ctx.feats
+    fit_steps, val_steps, rng = ctx.fit_steps, ctx.val_steps, ctx.rng
+    all_steps = np.arange(dataset.n_steps)
+    x = feats.targets[var]
+    base = [feats.parents[p] for p in markov]
+    h_all = estimator.prepare(x, base, all_steps, rng).entropy()
+    accepted: list[tuple[MemoryUnit, ParentColumn]] = []
+    log: list[dict[str, Any]] = []
+    # Candidates found but not yet validated. A single lug nut explains little on its own;
+    # four explain everything: rejected candidates are kept for `lookahead` more rounds
+    # and validated jointly with the next ones.
+    pending: list[tuple[MemoryUnit, ParentColumn, dict[str, Any]]] = []
+    for round_index in range(config.max_parents):
+        report(round_index / max(config.max_parents, 1), f"{var}: searching for memory unit {round_index + 1}")
+        accepted_columns = base + [column for _, column in accepted]
+        columns = accepted_columns + [column for _, column, _ in pending]
+        target = estimator.prepare(x, columns, fit_steps, rng)
+        if target.steps.size == 0:
+            break
+        gradient_target = target
+        if target.steps.shape[0] > config.max_search_steps:
+            episode, _ = dataset.step_index()
+            keep_eps = _episodes_covering(episode[target.steps], config.max_search_steps, rng)
+            subset = fit_steps[np.isin(episode[fit_steps], keep_eps)]
+            gradient_target = estimator.prepare(x, columns, subset, rng)
+        # The attributes are searched independently (each with its own seeded generator),
+        # so a mapper may run them in parallel with results identical to a serial run.
+        tasks = [
+            SearchTask(dataset, attr, feats.discretizers[attr], target, gradient_target,
+                       feats.step_rows[fit_steps], config, (config.seed, v_index, round_index, a_index, first_id))
+            for a_index, attr in enumerate(dataset.attribute_names)
+        ]
+        found = [cand for result in ctx.mapper.map(run_search_task, tasks) for cand in result]
+        best = min(found, key=lambda cand: (round(cand.entropy, 12), cand.radius))
+        disc = feats.discretizers[best.attribute]
+        points = dataset.observations[best.attribute] / disc.spacing
+        center, radius = _max_margin_ball(points, best.center, best.radius)
+        candidate = MemoryUnit(f"M{first_id + len(accepted) + len(pending)}", best.attribute,
+                               tuple(float(v) for v in center * disc.spacing), float(radius * disc.spacing), var)
+        column = _memory_column(dataset, candidate, feats.step_rows)
+        entry: dict[str, Any] = {
+            "target": var, "round": round_index, "attribute": best.attribute,
+            "center": [float(v) for v in candidate.center], "radius": float(candidate.radius),
+            "fit_gain": float(target.entropy() - best.entropy), "markov_parents": list(markov),
+        }
+        log.append(entry)
+        pending.append((candidate, column, entry))
+        # Guard against spurious units: the gain of the pending units must hold on held-out episodes.
+        heldout_gain, stderr = _heldout_gain(
+            dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
+        )
+        entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
+        if heldout_gain < max(config.min_information_gain, config.significance * stderr):
+            entry["accepted"] = False
+            if len(pending) > config.lookahead or best.entropy <= 1e-12:
+                break
+            continue
+        for unit, unit_column, unit_entry in pending:
+            h_after = estimator.prepare(x, accepted_columns + [unit_column], all_steps, rng).entropy()
+            accepted.append((dataclasses.replace(unit, information_gain=float(h_all - h_after)), unit_column))
+            unit_entry["accepted"] = True
+            accepted_columns = accepted_columns + [unit_column]
+            h_all = h_after
+        pending = []
+        if h_all < config.epsilon:
+            break
+    return accepted, h_all, log
+
+
 def _select_parents(
     ds: Dataset, estimator: Estimator, x: np.ndarray, feats: _Features, names: list[str], fit: np.ndarray,
-    val: np.ndarray, config: DiscoveryConfig,
+    val: np.ndarray, config: DiscoveryConfig, fixed: Sequence[ParentColumn] = (),
 ) -> list[str]:
     """Greedy forward selection of Markov parents: add the parent with the best held-out
-    cross-entropy while its gain is significant (the same test as for memory units)."""
+    cross-entropy while its gain is significant. ``fixed`` parents (memory units) are given."""
     chosen: list[str] = []
     while True:
-        current = [feats.parents[p] for p in chosen]
+        current = list(fixed) + [feats.parents[p] for p in chosen]
         if plugin_conditional_entropy(x[fit], group_ids([c.codes[fit] for c in current], fit.shape[0])) <= 1e-12:
             break  # X is already a function of the chosen parents on the fit episodes
         scores = {}

@@ -250,6 +250,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LatchgraphError as exc:
         print(f"latchgraph: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Exception as exc:
+        from service.errors import ServiceError
+
+        if not isinstance(exc, ServiceError):
+            raise
+        print(f"latchgraph: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("latchgraph: interrupted", file=sys.stderr)
         return 130

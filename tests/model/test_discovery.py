@@ -12,7 +12,7 @@ from model.errors import ConfigError, DatasetError
 from model.graph import CausalGraph
 from model.synthetic import GridTask, SyntheticOptions, generate
 
-KDE = {"estimator": "kde", "kde_max_points": 700}
+KDE = {"estimator": "kde"}
 
 
 def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
