@@ -27,10 +27,14 @@ from model.discovery import DiscoveryConfig, discover
 from model.graph import CausalGraph
 from model.planning import ValueIterationConfig, ValueIterationPlanner
 from model.progress import ProgressCallback, silent
-from simulator.collect import DEFAULT_EPISODES, collect_dataset
+from simulator.collect import collect_dataset
 from simulator.rollout import run_policy
 
 DEMO_FIT = FitConfig(max_epochs=50)
+DEMO_EPISODES = {"painting": 300, "tire": 1500}
+"""Random exploration episodes per task. Tire pays +1 in about 5 % of random episodes and needs
+four causes: 300 episodes hold too few successes for the held-out guard to accept them
+(measured: 14 successes, no unit), 1500 hold enough (79 successes, the four nuts)."""
 """The demo's fit options (its seed is replaced by the demo's); fewer epochs than the default keep it quick."""
 
 
@@ -120,7 +124,7 @@ def _span(progress: ProgressCallback, lo: float, hi: float) -> Callable[[str, fl
 def run_demo(
     task: str = "painting",
     layout: int = 0,
-    episodes: int = DEFAULT_EPISODES,
+    episodes: int | None = None,
     seed: int = 0,
     progress: ProgressCallback = silent,
     out_dir: str | Path | None = None,
@@ -134,6 +138,9 @@ def run_demo(
 
     ``out_dir`` defaults to ``runs/demo-<task>-layout<layout>-seed<seed>``.
     """
+    if episodes is None:
+        episodes = DEMO_EPISODES.get(task, 300)
+    n_episodes = episodes
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"demo-{task}-layout{layout}-seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
@@ -144,7 +151,7 @@ def run_demo(
         seconds[name] = time.perf_counter() - started
         return value
 
-    train = timed("explore", lambda: collect_dataset(task, episodes, layout, seed, progress=_span(progress, 0, 0.35)))
+    train = timed("explore", lambda: collect_dataset(task, n_episodes, layout, seed, progress=_span(progress, 0, 0.35)))
     held_out = timed("held-out", lambda: collect_dataset(task, held_out_episodes, layout, seed + 1,
                                                          progress=_span(progress, 0.35, 0.45)))
     discovery_config = DiscoveryConfig.from_json({**(discovery or DiscoveryConfig()).to_json(), "seed": seed})
