@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -25,9 +26,11 @@ RESULTS = Path(__file__).resolve().parent / "results" / "discovery.json"
 CHILD = r"""
 import json, resource, sys, time
 import numpy as np
+import torch
 from model.discovery import DiscoveryConfig, discover
 from model.synthetic import GridTask, generate
-task_name, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+task_name, steps, seed, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+torch.set_num_threads(threads)
 task = GridTask.painting() if task_name == "painting" else GridTask.tire()
 # Episodes end early on success: draw enough episodes, then keep the first `steps` worth.
 probe = generate(task, 200, seed=seed)
@@ -45,8 +48,9 @@ print(json.dumps({"task": task_name, "steps": data.n_steps, "episodes": data.n_e
 """
 
 
-def run(task: str, steps: int, seed: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, task, str(steps), str(seed)], capture_output=True, text=True,
+def run(task: str, steps: int, seed: int, threads: int) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, task, str(steps), str(seed), str(threads)],
+                         capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parent.parent)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -66,13 +70,15 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=["painting", "tire"])
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="sizes 10k and 50k only")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads in each run")
     args = parser.parse_args()
     sizes = [10_000, 50_000] if args.quick else args.sizes
+    load_before = os.getloadavg()
     rows = []
     print(f"{'task':9} {'steps':>9} {'episodes':>8} {'wall s':>8} {'peak MiB':>9} {'units':>5} {'found':>7}")
     for task in args.tasks:
         for size in sizes:
-            row = run(task, size, args.seed)
+            row = run(task, size, args.seed, args.threads)
             rows.append(row)
             print(f"{row['task']:9} {row['steps']:9d} {row['episodes']:8d} {row['wall_s']:8.2f} "
                   f"{row['peak_rss_mib']:9.0f} {row['units']:5d} {row['causes_found']:>3}/{row['causes']}")
@@ -82,8 +88,9 @@ def main() -> None:
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "command": "python " + " ".join(sys.argv), "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count(),
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                     "platform": platform.platform()},
+        "torch_threads": args.threads, "load_average_before": load_before,
         "rows": rows, "loglog_slope": slopes,
     }, indent=2))
     print(f"wrote {RESULTS}")

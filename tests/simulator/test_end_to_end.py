@@ -1,0 +1,61 @@
+"""Random exploration in the simulator -> discovery finds the hidden causes where the geometry puts them.
+
+Painting: 300 random episodes -> one memory unit on the brush, in the bucket.
+Tire: TIRE_EPISODES random episodes -> four memory units on the drill, one on each nut.
+These are the slowest tests of the package (the tire one collects ~1.5 10^5 steps).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from model.discovery import DiscoveryConfig, discover
+from simulator.collect import collect_dataset
+from simulator.tasks import TASKS
+
+PAINTING_EPISODES = 300
+TIRE_EPISODES = 1500
+"""Random tire episodes (~5.8 % succeed) for discovery to find all four nuts: with 1000 it found
+them in three of four (data seed, discovery seed) pairs tried, with 600-800 it found two or none."""
+
+
+def _cell_centres(task: str, layout: int, cells: list[tuple[int, int, int]]) -> tuple[np.ndarray, float]:
+    env = TASKS[task].make(layout).unwrapped
+    try:
+        return np.array([env.cell_center(c) for c in cells]), float(env.pitch)  # type: ignore[attr-defined]
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_painting_discovery_finds_the_bucket() -> None:
+    layout = 0
+    ds = collect_dataset("painting", PAINTING_EPISODES, layout, seed=0)
+    graph = discover(ds, DiscoveryConfig(seed=0))
+    bucket = TASKS["painting"].layouts[layout].spec.bucket  # type: ignore[union-attr]
+    (centre,), pitch = _cell_centres("painting", layout, [bucket])
+    assert len(graph.memory_units) == 1
+    (unit,) = graph.memory_units
+    assert unit.attribute == "brush" and unit.target == "reward"
+    assert np.linalg.norm(np.array(unit.center) - centre) < 0.25 * pitch
+    assert unit.radius < pitch, "the ball must hold the bucket cell only"
+    assert graph.conditional_entropy["reward"]["final"] < 1e-6
+
+
+@pytest.mark.slow
+def test_tire_discovery_finds_the_four_nuts() -> None:
+    layout = 0
+    ds = collect_dataset("tire", TIRE_EPISODES, layout, seed=0)
+    graph = discover(ds, DiscoveryConfig(seed=0))
+    nuts = list(TASKS["tire"].layouts[layout].spec.nuts)  # type: ignore[union-attr]
+    centres, pitch = _cell_centres("tire", layout, nuts)
+    assert len(graph.memory_units) == 4
+    matched = set()
+    for unit in graph.memory_units:
+        assert unit.attribute == "drill" and unit.target == "reward"
+        distances = np.linalg.norm(centres - np.array(unit.center), axis=1)
+        nearest = int(np.argmin(distances))
+        assert distances[nearest] < 0.25 * pitch and unit.radius < pitch
+        matched.add(nearest)
+    assert matched == {0, 1, 2, 3}
