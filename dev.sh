@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-SYSTEM_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libgl1 libosmesa6 podman runc debootstrap)
+SYSTEM_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libgl1 podman runc debootstrap)
 PYTHON=${PYTHON:-python3.11}
 STAMP=.venv/.latchgraph-installed
 

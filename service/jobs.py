@@ -305,7 +305,7 @@ def _discover(storage: Storage, job: JobRecord, progress: JobProgress) -> Outcom
     progress("loading", 0.0, f"reading dataset {record.id}")
     dataset = storage.load_dataset(record)
     discovery_config, fit_config = build_configs(job.params.get("config", {}))
-    graph = discover(dataset, discovery_config, progress.span(0.02, 0.5), mapper=current_mapper())
+    graph = discover(dataset, discovery_config, progress.span(0.02, 0.5), mapper=current_mapper(dataset))
     progress.check()
     model = fit_dbn(dataset, graph, fit_config, progress.span(0.5, 0.93))
     progress("evaluating", 0.94, "scoring the model on its held-out episodes")
