@@ -439,7 +439,6 @@ def discover(
     )
     feats = _features(dataset, config)
     fit_steps, val_steps = _split_episodes(dataset, config.holdout_fraction, rng)
-    all_steps = np.arange(dataset.n_steps)
     variables = [a.name for a in dataset.attributes] + [REWARD]
     candidates_of_parents = [a.name for a in dataset.attributes] + [ACTION]
     progress("screening", 0.0, "estimating H(X | O_t, A_t) for every variable")
@@ -459,7 +458,7 @@ def discover(
         else:
             parents = list(candidates_of_parents)
         markov_parents[var] = parents
-        h = estimator.prepare(x, [feats.parents[p] for p in parents], all_steps, rng).entropy()
+        h = _whole_entropy(estimator, x, [feats.parents[p] for p in parents], config.seed)
         entropy_markov[var] = h
         if h > config.epsilon:
             open_list.append(var)
@@ -472,10 +471,16 @@ def discover(
     log: list[dict[str, Any]] = []
     context = _SearchContext(dataset, config, estimator, feats, fit_steps, val_steps, rng, mapper)
     for v_index, var in enumerate(open_list):
-        def report(fraction: float, message: str, v_index: int = v_index) -> None:
-            progress("search", 0.1 + 0.85 * (v_index + fraction) / len(open_list), message)
+        def reporter(lo: float, hi: float, v_index: int = v_index) -> Callable[[float, str], None]:
+            def report(fraction: float, message: str) -> None:
+                share = v_index + lo + (hi - lo) * fraction
+                progress("search", 0.1 + 0.85 * share / len(open_list), message)
 
-        found, h_final, rounds = _search_variable(context, var, v_index, markov_parents[var], len(units), report)
+            return report
+
+        found, h_final, rounds = _search_variable(
+            context, var, v_index, markov_parents[var], len(units), reporter(0.0, 0.6)
+        )
         if found and config.select_parents:
             # The Markov parents were chosen before any memory existed; with the memory in
             # hand a parent can become informative (the brush's position matters once we know
@@ -487,9 +492,9 @@ def discover(
                 log += [dict(entry, superseded=True) for entry in rounds]
                 markov_parents[var] = reselected
                 x_parents = [feats.parents[p] for p in reselected]
-                entropy_markov[var] = estimator.prepare(feats.targets[var], x_parents, all_steps, rng).entropy()
+                entropy_markov[var] = _whole_entropy(estimator, feats.targets[var], x_parents, config.seed)
                 found, h_final, rounds = _search_variable(
-                    context, var, v_index, reselected, len(units), report
+                    context, var, v_index, reselected, len(units), reporter(0.6, 1.0)
                 )
         log += rounds
         for unit, _ in found:
@@ -536,10 +541,9 @@ def _search_variable(
     their latch columns, H(X | pa(X)) on all steps after them, and the log of every round."""
     dataset, config, estimator, feats = ctx.dataset, ctx.config, ctx.estimator, ctx.feats
     fit_steps, val_steps, rng = ctx.fit_steps, ctx.val_steps, ctx.rng
-    all_steps = np.arange(dataset.n_steps)
     x = feats.targets[var]
     base = [feats.parents[p] for p in markov]
-    h_all = estimator.prepare(x, base, all_steps, rng).entropy()
+    h_all = _whole_entropy(estimator, x, base, config.seed)
     accepted: list[tuple[MemoryUnit, ParentColumn]] = []
     log: list[dict[str, Any]] = []
     # Candidates found but not yet validated. A single lug nut explains little on its own;
@@ -592,7 +596,7 @@ def _search_variable(
                 break
             continue
         for unit, unit_column, unit_entry in pending:
-            h_after = estimator.prepare(x, accepted_columns + [unit_column], all_steps, rng).entropy()
+            h_after = _whole_entropy(estimator, x, accepted_columns + [unit_column], config.seed)
             accepted.append((dataclasses.replace(unit, information_gain=float(h_all - h_after)), unit_column))
             unit_entry["accepted"] = True
             accepted_columns = accepted_columns + [unit_column]
@@ -601,6 +605,12 @@ def _search_variable(
         if h_all < config.epsilon:
             break
     return accepted, h_all, log
+
+
+def _whole_entropy(estimator: Estimator, x: np.ndarray, columns: list[ParentColumn], seed: int) -> float:
+    """H(X | columns) over every step. A fresh generator each time gives the KDE the same
+    subsample, so the entropies reported before and after a unit differ by the unit alone."""
+    return estimator.prepare(x, columns, np.arange(x.shape[0]), np.random.default_rng([seed, 7])).entropy()
 
 
 def _select_parents(

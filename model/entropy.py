@@ -351,7 +351,10 @@ class KDEEstimator:
         self, x: np.ndarray, parents: list[ParentColumn], steps: np.ndarray, rng: np.random.Generator
     ) -> KDETarget:
         x = np.asarray(x)
-        sample, weights = stratified_sample(x, self._contested(x, parents, steps), steps, self.max_points, rng)
+        # Strata from the observed parents only: with the same generator state, adding a memory
+        # unit keeps the same subsample, so entropies before and after it are comparable.
+        observed = [p for p in parents if not p.memory]
+        sample, weights = stratified_sample(x, self._contested(x, observed, steps), steps, self.max_points, rng)
         return KDETarget(x, parents, sample, weights, self.bandwidth, self.smoothing)
 
     def heldout(

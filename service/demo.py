@@ -32,6 +32,14 @@ from simulator.rollout import run_policy
 
 DEMO_FIT = FitConfig(max_epochs=50)
 DEMO_EPISODES = {"painting": 300, "tire": 1500}
+DEMO_UPDATES_STEPS = 30_000 * DEMO_FIT.max_epochs
+"""Fit budget: the epochs of DEMO_FIT on 30k steps (painting's 300 episodes); larger datasets
+get fewer epochs (at least 10) for about the same number of gradient updates."""
+
+
+def _demo_fit(n_steps: int) -> FitConfig:
+    epochs = max(10, min(DEMO_FIT.max_epochs, round(DEMO_UPDATES_STEPS / max(n_steps, 1))))
+    return FitConfig.from_json({**DEMO_FIT.to_json(), "max_epochs": epochs})
 """Random exploration episodes per task. Tire pays +1 in about 5 % of random episodes and needs
 four causes: 300 episodes hold too few successes for the held-out guard to accept them
 (measured: 14 successes, no unit), 1500 hold enough (79 successes, the four nuts)."""
@@ -157,7 +165,7 @@ def run_demo(
     discovery_config = DiscoveryConfig.from_json({**(discovery or DiscoveryConfig()).to_json(), "seed": seed})
     graph = timed("discover", lambda: discover(train, discovery_config, _span(progress, 0.45, 0.55)))
     graph.save(out / "graph.json")
-    fit_config = FitConfig.from_json({**(fit or DEMO_FIT).to_json(), "seed": seed})
+    fit_config = FitConfig.from_json({**(fit or _demo_fit(train.n_steps)).to_json(), "seed": seed})
     model = timed("fit", lambda: fit_dbn(train, graph, fit_config, _span(progress, 0.55, 0.8)))
     model.save(out / "model")
     evaluation = timed("evaluate", lambda: model.evaluate(held_out))
