@@ -242,9 +242,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _limit_torch_threads() -> None:
+    """One torch thread unless LATCHGRAPH_TORCH_THREADS says otherwise: discovery's tensors are
+    small, and intra-op threads that spin against other processes cost far more than they give
+    (measured: discovery of 49k steps, 2.9 s with one thread, 14.7 s with two on a busy 2-core box)."""
+    import os
+
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("LATCHGRAPH_TORCH_THREADS", "1")))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command in ("discover", "demo", "bench", "simulate"):
+        _limit_torch_threads()
     try:
         return int(args.func(args) or 0)
     except LatchgraphError as exc:
