@@ -23,6 +23,8 @@ from typing import Literal
 import numpy as np
 
 from model.data import ActionSpace, AttributeSpec, Dataset
+from model.graph import CausalGraph, Variable
+from model.memory import MemoryUnit
 
 MOVES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64)
 """Action index -> cell displacement: +x, -x, +y, -y, +z, -z."""
@@ -136,3 +138,15 @@ def generate(
         rewards=np.concatenate([rewards[i, : lengths[i]] for i in range(L)]),
         episode_lengths=lengths,
     )
+
+
+def true_graph(task: GridTask, memory: bool = True, radius: float = 0.5) -> CausalGraph:
+    """The ground-truth causal graph of a gridded task: one latch per event cell (radius in
+    cells), all feeding the reward; ``memory=False`` gives the Markov graph of the ablation."""
+    units = [MemoryUnit(f"M{i}", "tool", tuple(float(x) for x in cell), radius, "reward")
+             for i, cell in enumerate(task.events)] if memory else []
+    ids = tuple(u.id for u in units)
+    variables = [Variable("tool", "attribute", ("tool", "action"), 3), Variable("action", "action", ()),
+                 Variable("reward", "reward", ("tool", "action", *ids))]
+    variables += [Variable(u.id, "memory", (u.id, "tool")) for u in units]
+    return CausalGraph(variables, units, {})

@@ -8,20 +8,11 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
-import torch
 
 from model.dbn import DBNModel, FitConfig
 from model.planning_synthetic import run_grid_policy
 from model.synthetic import GridTask, generate
 from service import demo
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def test_demo_pipeline_on_a_gridded_stand_in(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

@@ -18,28 +18,9 @@ from model.graph import CausalGraph, Variable
 from model.memory import MemoryUnit, latch_trace, memory_values
 from model.metrics import recall_precision
 from model.planning_grid import CellLookup, learn_axis_grid
-from model.synthetic import GridTask, SyntheticOptions, generate
+from model.synthetic import GridTask, SyntheticOptions, generate, true_graph
 
 FAST = FitConfig(seed=0, max_epochs=30)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
-def truth_graph(task: GridTask, memory: bool = True, radius: float = 0.5) -> CausalGraph:
-    """The ground-truth graph of a synthetic task: one latch per event cell, all feeding the reward."""
-    units = [MemoryUnit(f"M{i}", "tool", tuple(float(x) for x in c), radius, "reward")
-             for i, c in enumerate(task.events)] if memory else []
-    ids = tuple(u.id for u in units)
-    variables = [Variable("tool", "attribute", ("tool", "action"), 3), Variable("action", "action", ()),
-                 Variable("reward", "reward", ("tool", "action", *ids))]
-    variables += [Variable(u.id, "memory", (u.id, "tool")) for u in units]
-    return CausalGraph(variables, units, {})
 
 
 @pytest.fixture(scope="module")
@@ -52,14 +33,14 @@ def painting() -> tuple[GridTask, Dataset, Dataset]:
 def fitted(painting) -> DBNModel:
     task, train, _ = painting
     torch.set_num_threads(1)
-    return fit_dbn(train, truth_graph(task), FAST)
+    return fit_dbn(train, true_graph(task), FAST)
 
 
 # -- the latch factor --------------------------------------------------------------------------------
 def test_latch_sites_of_the_pyro_model_follow_model_memory(fitted: DBNModel) -> None:
     """Condition the unrolled DBN on a path; its latch sites must be model.memory's values, boundary included."""
     unit = MemoryUnit("M0", "tool", (1.0, 3.0, 2.0), 1.0, "reward")  # neighbours lie exactly on the sphere
-    graph = truth_graph(GridTask.painting())
+    graph = true_graph(GridTask.painting())
     graph.memory_units = [unit]
     model = DBNModel(graph, fitted._layout, fitted._net, fitted.config, fitted.grid)
     path = np.array([[4, 4, 4], [3, 4, 4], [3, 3, 4], [2, 3, 4], [2, 3, 3], [2, 3, 2],
@@ -122,7 +103,7 @@ def test_reward_one_is_predicted_with_recall_and_precision_above_099(fitted: DBN
 def test_markov_model_cannot_predict_the_delayed_reward(painting) -> None:
     """The paper's ablation: without the memory unit, reward 1 is unpredictable from o_t, a_t."""
     task, train, test = painting
-    markov = fit_dbn(train, truth_graph(task, memory=False), FAST)
+    markov = fit_dbn(train, true_graph(task, memory=False), FAST)
     report = markov.evaluate(test)
     assert report.reward["1.0"].recall is not None and report.reward["1.0"].recall < 0.3
     assert report.log_likelihood_by_variable["reward"] < -0.002  # vs ~0 with the memory unit
@@ -211,8 +192,8 @@ def test_fit_is_deterministic_given_the_seed() -> None:
     task = GridTask.painting(shape=(3, 3, 3), bucket=(0, 2, 1))
     data = generate(task, 40, seed=4)
     config = FitConfig(seed=1, max_epochs=3, hidden=16)
-    a, b = fit_dbn(data, truth_graph(task), config), fit_dbn(data, truth_graph(task), config)
-    c = fit_dbn(data, truth_graph(task), FitConfig(seed=2, max_epochs=3, hidden=16))
+    a, b = fit_dbn(data, true_graph(task), config), fit_dbn(data, true_graph(task), config)
+    c = fit_dbn(data, true_graph(task), FitConfig(seed=2, max_epochs=3, hidden=16))
     episodes = [data.episode(0)]
     assert a.predict(episodes)[0].to_json() == b.predict(episodes)[0].to_json()
     assert a.predict(episodes)[0].to_json() != c.predict(episodes)[0].to_json()
@@ -223,7 +204,7 @@ def test_fit_reports_progress_and_uses_an_episode_split() -> None:
     task = GridTask.painting(shape=(3, 3, 3), bucket=(0, 2, 1))
     data = generate(task, 20, seed=0)
     calls: list[tuple[str, float]] = []
-    model = fit_dbn(data, truth_graph(task), FitConfig(max_epochs=2, hidden=8, validation_fraction=0.25),
+    model = fit_dbn(data, true_graph(task), FitConfig(max_epochs=2, hidden=8, validation_fraction=0.25),
                     lambda stage, fraction, message: calls.append((stage, fraction)))
     assert {s for s, _ in calls} == {"fit"} and calls[-1][1] == 1.0
     assert all(0 <= f <= 1 for _, f in calls)
@@ -259,11 +240,11 @@ def test_continuous_rewards_get_a_normal_factor() -> None:
 
 def test_graph_must_fit_the_data(painting) -> None:
     task, train, _ = painting
-    graph = truth_graph(task)
+    graph = true_graph(task)
     graph.variables[2] = Variable("reward", "reward", ("tool", "ghost"))
     with pytest.raises(GraphError, match="ghost"):
         fit_dbn(train, graph, FAST)
-    bad_unit = truth_graph(task)
+    bad_unit = true_graph(task)
     bad_unit.memory_units = [MemoryUnit("M0", "tool", (1.0, 2.0), 0.5, "reward")]
     with pytest.raises(GraphError, match="centre"):
         fit_dbn(train, bad_unit, FAST)
@@ -323,5 +304,5 @@ def test_noisy_observations_still_predict_reward(painting) -> None:
     task, _, _ = painting
     options = SyntheticOptions(noise=0.05)
     train, test = generate(task, 300, seed=10, options=options), generate(task, 150, seed=11, options=options)
-    report = fit_dbn(train, truth_graph(task), FAST).evaluate(test)
+    report = fit_dbn(train, true_graph(task), FAST).evaluate(test)
     assert report.reward["1.0"].recall >= 0.9 and report.reward["1.0"].precision >= 0.9

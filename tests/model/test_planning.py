@@ -13,8 +13,6 @@ import torch
 from model.data import Episode
 from model.dbn import DBNModel, FitConfig, fit_dbn
 from model.errors import ConfigError
-from model.graph import CausalGraph, Variable
-from model.memory import MemoryUnit
 from model.planning import (
     CEMConfig,
     CEMPlanner,
@@ -27,27 +25,9 @@ from model.planning import (
 )
 from model.planning_grid import AttributeGrid, CellLookup
 from model.planning_synthetic import run_grid_policy
-from model.synthetic import MOVES, GridTask, generate
+from model.synthetic import MOVES, GridTask, generate, true_graph
 
 FAST = FitConfig(seed=0, max_epochs=30)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
-def truth_graph(task: GridTask, memory: bool = True) -> CausalGraph:
-    units = [MemoryUnit(f"M{i}", "tool", tuple(float(x) for x in c), 0.5, "reward")
-             for i, c in enumerate(task.events)] if memory else []
-    ids = tuple(u.id for u in units)
-    variables = [Variable("tool", "attribute", ("tool", "action"), 3), Variable("action", "action", ()),
-                 Variable("reward", "reward", ("tool", "action", *ids))]
-    variables += [Variable(u.id, "memory", (u.id, "tool")) for u in units]
-    return CausalGraph(variables, units, {})
 
 
 class RandomPolicy:
@@ -66,14 +46,14 @@ def painting_models() -> tuple[GridTask, DBNModel, DBNModel]:
     torch.set_num_threads(1)
     task = GridTask.painting()
     data = generate(task, 300, seed=0)
-    return task, fit_dbn(data, truth_graph(task), FAST), fit_dbn(data, truth_graph(task, memory=False), FAST)
+    return task, fit_dbn(data, true_graph(task), FAST), fit_dbn(data, true_graph(task, memory=False), FAST)
 
 
 @pytest.fixture(scope="module")
 def small_painting() -> tuple[GridTask, DBNModel]:
     torch.set_num_threads(1)
     task = GridTask.painting(shape=(3, 3, 3), bucket=(0, 2, 1))
-    return task, fit_dbn(generate(task, 200, seed=0), truth_graph(task), FAST)
+    return task, fit_dbn(generate(task, 200, seed=0), true_graph(task), FAST)
 
 
 # -- value iteration ---------------------------------------------------------------------------------
@@ -98,7 +78,7 @@ def test_markov_model_plans_much_worse(painting_models) -> None:
 
 def test_value_iteration_removes_the_tire() -> None:
     task = GridTask.tire()
-    model = fit_dbn(generate(task, 300, seed=0), truth_graph(task), FAST)
+    model = fit_dbn(generate(task, 300, seed=0), true_graph(task), FAST)
     policy = ValueIterationPlanner().plan(model)
     assert policy.mdp.n_states == 50 * 16
     result = run_grid_policy(task, policy, 200, seed=7)
