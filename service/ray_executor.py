@@ -76,11 +76,7 @@ def _ray_job(location: StoreLocation, job_id: str, expected_version: str, run: A
 
 def _take_over(storage: Storage, job_id: str) -> None:
     """A row left ``running`` means Ray retried this task after its worker died: run it again from queued."""
-    # Storage has no public "requeue"; this is the one statement it would hold.
-    with storage._tx() as conn:
-        conn.execute("UPDATE jobs SET state='queued', worker_pid=NULL, progress_stage='retrying',"
-                     " progress_message=? WHERE id=? AND state='running'",
-                     (f"{now()}: the previous worker died; running the job again", job_id))
+    storage.requeue_job(job_id, f"{now()}: the previous worker died; running the job again")
 
 
 class RayJobExecutor:

@@ -426,6 +426,13 @@ class Storage:
                 return None
         return self.job(job_id)
 
+    def requeue_job(self, job_id: str, message: str) -> bool:
+        """running -> queued, for an executor that runs the job again after its worker died."""
+        with self._tx() as conn:
+            cur = conn.execute("UPDATE jobs SET state='queued', worker_pid=NULL, progress_stage='retrying',"
+                               " progress_message=? WHERE id=? AND state='running'", (message[:1000], job_id))
+        return cur.rowcount > 0
+
     def update_progress(self, job_id: str, fraction: float, stage: str, message: str) -> str | None:
         """Record progress of a running job; returns the job's state (``cancelling`` asks the job to stop)."""
         with self._tx() as conn:
