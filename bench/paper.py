@@ -1,0 +1,438 @@
+"""Reproduce the paper's evaluation (Table "Recall / Precision", the success-vs-data figure) with its baselines.
+
+    .venv/bin/python bench/paper.py                  # the full grid: hours on 2 cores, resumable
+    .venv/bin/python bench/paper.py --quick          # a small grid, under 10 minutes on 2 cores
+    .venv/bin/python bench/paper.py --out DIR        # results under DIR (default bench/results/paper/)
+
+Methods (``--methods``): ``proposed`` (discovery + DBN + value iteration, as ``service/demo.py``;
+also through CEM), the world-model baselines of ``model.baselines`` planned by CEM with and
+without the ground-truth optimal path among the candidates, and the model-free ``ppo_lstm``
+(sb3-contrib RecurrentPPO) and ``a2c`` (Stable-Baselines3), trained in the MuJoCo task for
+the step counts of the data sizes.
+
+For every ``(task, layout, seed)``: random-exploration data (``seed``), held-out random episodes
+(``100000 + seed``) for recall / precision, test episodes (``200000 + seed``) for success; data
+sizes are nested prefixes of one collection. Each ``(method, task, layout, size, seed)`` result
+is one JSON file under ``DIR/cells/`` (skipped on restart); the collected data is cached under
+``DIR/data/``. At the end everything is aggregated into ``DIR/../<name of DIR>.json`` (default
+``bench/results/paper.json``) and ``.md``, with plots ``docs/img/results_<name of DIR>_<task>.png``.
+A directory belongs to one configuration (``DIR/config.json``); another configuration needs another
+``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from bench.paper_metrics import CellKey, CellStore, curves, first_reaching, fmt_ratio, mean_table  # noqa: E402
+from model.baselines import BASELINES  # noqa: E402
+from model.planning import CEMConfig  # noqa: E402
+
+MODEL_FREE = ("ppo_lstm", "a2c")
+METHODS = ("proposed", *BASELINES, *MODEL_FREE)
+LABELS = {
+    "proposed": "proposed (VI)",
+    "proposed+cem": "proposed (CEM)",
+    "lstm+cem": "LSTM (Oh et al.)",
+    "gru+cem": "GRU (Oh et al.)",
+    "chiappa+cem": "Chiappa et al.",
+    "transformer+cem": "Transformer",
+    "stacked_history+cem": "Stacking History",
+    "markov_mlp+cem": "Markov MLP",
+    "ppo_lstm": "PPO-LSTM",
+    "a2c": "A2C",
+}
+
+
+@dataclass(frozen=True)
+class PaperConfig:
+    """The benchmark grid and budgets (``--quick`` is :data:`QUICK`; the default is :data:`FULL`)."""
+
+    tasks: tuple[str, ...] = ("painting", "tire")
+    layouts: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """The paper averages over five layouts."""
+    sizes: tuple[int, ...] = (50, 100, 200, 400, 800)
+    """Random-exploration episodes of training data (about 95 steps each)."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    test_episodes: int = 200
+    """Test episodes per cell (the paper: 200)."""
+    held_out_episodes: int = 100
+    """Random episodes that score reward recall / precision."""
+    methods: tuple[str, ...] = METHODS
+    max_epochs: int = 50
+    """Epoch budget of the DBN and of every baseline (the demo's DBN budget)."""
+    cem_horizon: int = 15
+    """Covers every optimal path of both tasks (at most 13 steps)."""
+    cem_samples: int = 256
+    cem_iterations: int = 4
+    weightings: tuple[float, ...] = (0.0, 0.5, 1.0)
+    """Reward-weighting exponents tried per baseline and cell (the best on its own early-stopping episodes wins)."""
+    oracle: bool = True
+    proposed_cem: bool = True
+    modelfree_max_steps: int | None = None
+    """Model-free cells beyond this many steps are not run (``None``: all)."""
+    ppo: dict[str, Any] = field(default_factory=dict)
+    a2c: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+FULL = PaperConfig()
+QUICK = PaperConfig(layouts=(0,), sizes=(50, 150), seeds=(0,), test_episodes=20, held_out_episodes=50,
+                    cem_samples=32, cem_iterations=2, weightings=(1.0,), modelfree_max_steps=5000)
+"""One layout, two sizes, one seed, 20 test episodes, a cheaper CEM, one reward weighting (balanced), model-free
+only at the smaller size; the same epoch budget as the full grid (the DBN underfits with fewer)."""
+
+
+def setup_of(config: PaperConfig) -> Any:
+    from bench.paper_runs import Setup
+
+    cem = CEMConfig(horizon=config.cem_horizon, samples=config.cem_samples, iterations=config.cem_iterations,
+                    elites=max(1, min(25, config.cem_samples // 8)))
+    return Setup(test_episodes=config.test_episodes, held_out_episodes=config.held_out_episodes,
+                 max_epochs=config.max_epochs, cem=cem, weightings=config.weightings, oracle=config.oracle,
+                 proposed_cem=config.proposed_cem, ppo=config.ppo, a2c=config.a2c)
+
+
+def log(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True)
+
+
+# -- running the grid ------------------------------------------------------------------------------
+def run_grid(config: PaperConfig, out: Path, workers: int = 1) -> dict[str, int]:
+    """Run every missing cell of ``config`` under ``out``; returns counts of cells run and skipped.
+
+    The ``(seed, task, layout)`` groups are independent; ``workers > 1`` runs them in that many processes.
+    """
+    groups = [(seed, task, layout) for seed in config.seeds for task in config.tasks for layout in config.layouts]
+    if workers > 1 and len(groups) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(workers, len(groups)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = list(pool.map(run_group, *zip(*[(config, out, *g) for g in groups], strict=True)))
+    else:
+        results = [run_group(config, out, *g) for g in groups]
+    return {"run": sum(r["run"] for r in results), "skipped": sum(r["skipped"] for r in results)}
+
+
+def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int) -> dict[str, int]:
+    """Every missing cell of one ``(seed, task, layout)``: all sizes of every method."""
+    from bench.paper_runs import cached_dataset, prefix, run_baseline, run_modelfree, run_proposed, seeds_of
+
+    torch.set_num_threads(1)
+    store = CellStore(out)
+    setup = setup_of(config)
+    streams = seeds_of(seed)
+    keys = [CellKey(m, task, layout, n, seed) for m in config.methods for n in config.sizes]
+    missing = store.missing(keys)
+    counts = {"run": 0, "skipped": len(keys) - len(missing)}
+    if not missing:
+        return counts
+    data = cached_dataset(out / "data", task, layout, max(config.sizes), streams["train"])
+    held_out = cached_dataset(out / "data", task, layout, config.held_out_episodes, streams["held_out"])
+    for size in config.sizes:
+        train = prefix(data, size)
+        for method in [m for m in config.methods if m not in MODEL_FREE]:
+            key = CellKey(method, task, layout, size, seed)
+            if store.done(key):
+                continue
+            started = time.perf_counter()
+            if method == "proposed":
+                result = run_proposed(task, layout, train, held_out, setup, seed)
+            else:
+                result = run_baseline(method, task, layout, train, held_out, setup, seed)
+            result["cell_seconds"] = time.perf_counter() - started
+            store.write(key, result)
+            counts["run"] += 1
+            log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
+                f"({result['cell_seconds']:.0f}s)")
+    for method in [m for m in config.methods if m in MODEL_FREE]:
+        steps = {n: prefix(data, n).n_steps for n in config.sizes}
+        todo = {n: s for n, s in steps.items() if not store.done(CellKey(method, task, layout, n, seed))
+                and (config.modelfree_max_steps is None or s <= config.modelfree_max_steps)}
+        if not todo:
+            continue
+        started = time.perf_counter()
+        for size, result in run_modelfree(method, task, layout, seed, todo, setup).items():
+            result["cell_seconds"] = time.perf_counter() - started
+            store.write(CellKey(method, task, layout, size, seed), result)
+            counts["run"] += 1
+            log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
+                f"(trained {result['train_seconds']:.0f}s)")
+    return counts
+
+
+def summary_line(result: dict[str, Any]) -> str:
+    parts = []
+    table = result.get("reward") or {}
+    if "1.0" in table:
+        parts.append(f"r1 R/P {fmt_ratio(table['1.0']['recall'])}/{fmt_ratio(table['1.0']['precision'])}")
+    for variant, s in (result.get("success") or {}).items():
+        parts.append(f"{variant} {fmt_ratio(s['rate'])}")
+    return ", ".join(parts)
+
+
+# -- aggregation, tables and plots -----------------------------------------------------------------
+def machine() -> dict[str, Any]:
+    cpu = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
+                                check=False).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True,
+                                    check=False).stdout.strip())
+    except OSError:
+        commit, dirty = "", False
+    return {"nproc": os.cpu_count(), "cpu": cpu, "platform": platform.platform(), "python": platform.python_version(),
+            "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "git_commit": commit,
+            "git_dirty": dirty}
+
+
+def aggregate(config: PaperConfig, out: Path) -> dict[str, Any]:
+    """Everything the cells of ``config`` under ``out`` say: tables, curves, sizes reaching 95 %, training times."""
+    store = CellStore(out)
+    keys = [CellKey(m, t, layout, n, s) for m in config.methods for t in config.tasks for layout in config.layouts
+            for n in config.sizes for s in config.seeds]
+    cells = store.load(keys)
+    curve = curves(cells)
+    max_steps = {t: max((p["steps"] for pts in v.values() for p in pts), default=0.0) for t, v in curve.items()}
+    reach = {t: {m: first_reaching(pts) for m, pts in v.items()} for t, v in curve.items()}
+    train: dict[str, dict[str, dict[int, float]]] = {}
+    for cell in cells:
+        if cell.get("train_seconds") is None:
+            continue
+        by = train.setdefault(cell["task"], {}).setdefault(cell["method"], {})
+        by.setdefault(int(cell["size"]), []).append(float(cell["train_seconds"]))  # type: ignore[attr-defined]
+    train_mean = {t: {m: {n: float(np.mean(v)) for n, v in sizes.items()} for m, sizes in ms.items()}
+                  for t, ms in train.items()}
+    return {
+        "config": config.to_json(),
+        "cells": {"expected": len(keys), "found": len(cells)},
+        "reward": mean_table(cells),
+        "curves": curve,
+        "first_95": reach,
+        "max_steps": max_steps,
+        "train_seconds": train_mean,
+    }
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The tables of ``summary`` as Markdown."""
+    lines: list[str] = []
+    cfg = summary["config"]
+    lines.append(f"Grid: tasks {', '.join(cfg['tasks'])}; layouts {list(cfg['layouts'])}; sizes {list(cfg['sizes'])} "
+                 f"episodes; seeds {list(cfg['seeds'])}; {cfg['test_episodes']} test episodes per cell; "
+                 f"{cfg['held_out_episodes']} held-out episodes; {summary['cells']['found']}/"
+                 f"{summary['cells']['expected']} cells" + (
+                     f" (model-free methods only up to {cfg['modelfree_max_steps']} steps)."
+                     if cfg.get("modelfree_max_steps") else "."))
+    lines.append("")
+    largest = max(cfg["sizes"])
+    lines.append(f"### Reward recall / precision (held-out random episodes, training size {largest} episodes)")
+    lines.append("")
+    methods = [m for m in cfg["methods"] if m not in MODEL_FREE]
+    lines.append("| task, reward | " + " | ".join(LABELS.get(m if m == "proposed" else f"{m}+cem", m).replace(
+        " (VI)", "").replace(" (Oh et al.)", "") for m in methods) + " |")
+    lines.append("|---" * (len(methods) + 1) + "|")
+    for task in cfg["tasks"]:
+        table = summary["reward"].get(task, {})
+        for v in ("0.0", "1.0"):
+            row = [f"{task} r={v[0]}"]
+            for m in methods:
+                cell = table.get(m, {}).get(largest, {}).get(v)
+                row.append("—" if cell is None else f"{fmt_ratio(cell['recall'])} / {fmt_ratio(cell['precision'])}")
+            lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    lines.append("### Success rate vs training data (mean over layouts; ± std over seeds)")
+    for task in cfg["tasks"]:
+        pts = summary["curves"].get(task, {})
+        lines.append("")
+        lines.append(f"**{task}**")
+        lines.append("")
+        lines.append("| method | " + " | ".join(f"n={n}" for n in cfg["sizes"]) + " | first ≥ 95 % |")
+        lines.append("|---" * (len(cfg["sizes"]) + 2) + "|")
+        for name in sorted(pts, key=_order):
+            by_size = {p["size"]: p for p in pts[name]}
+            row = [label(name)]
+            for n in cfg["sizes"]:
+                p = by_size.get(n)
+                if p is None:
+                    row.append("—")
+                else:
+                    spread = f" ± {p['std']:.2f}" if p["seeds"] > 1 else ""
+                    row.append(f"{p['mean']:.2f}{spread} ({p['steps']:.0f} st)")
+            reach = summary["first_95"][task].get(name)
+            row.append(f"{reach:.0f} steps" if reach is not None
+                       else f"not within {max(p['steps'] for p in pts[name]):.0f} steps")
+            lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    lines.append("### Training wall time (seconds, mean per cell)")
+    lines.append("")
+    lines.append("| task | method | " + " | ".join(f"n={n}" for n in cfg["sizes"]) + " |")
+    lines.append("|---" * (len(cfg["sizes"]) + 2) + "|")
+    for task in cfg["tasks"]:
+        for m in cfg["methods"]:
+            times = summary["train_seconds"].get(task, {}).get(m, {})
+            if not times:
+                continue
+            cells = [f"{times[n]:.1f}" if n in times else "—" for n in cfg["sizes"]]
+            lines.append(f"| {task} | {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def label(name: str) -> str:
+    """Display name of a method variant (``+cem_oracle``: the optimal path among the CEM candidates)."""
+    if name.endswith("+cem_oracle"):
+        base = name[: -len("_oracle")]
+        return LABELS.get(base, base) + " + optimal path"
+    return LABELS.get(name, name)
+
+
+def _order(name: str) -> tuple[int, str]:
+    base = name.split("+")[0]
+    return (METHODS.index(base) if base in METHODS else len(METHODS), name)
+
+
+def plot(summary: dict[str, Any], path_for: Any) -> list[str]:
+    """One PNG per task: success vs training steps, a line per method variant (dashed: optimal path seeded)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for task, pts in summary["curves"].items():
+        fig, ax = plt.subplots(figsize=(10, 5))
+        names = sorted(pts, key=_order)
+        colors = {n.replace("+cem_oracle", "+cem"): None for n in names}
+        palette = plt.get_cmap("tab10")
+        for i, base in enumerate(colors):
+            colors[base] = palette(i % 10)
+        for name in names:
+            p = sorted(pts[name], key=lambda x: x["steps"])
+            x = [q["steps"] for q in p]
+            y = np.array([q["mean"] for q in p])
+            s = np.array([q["std"] for q in p])
+            oracle = name.endswith("+cem_oracle")
+            base = name.replace("+cem_oracle", "+cem")
+            ax.plot(x, y, marker="o", ms=3, ls="--" if oracle else "-", color=colors[base], label=label(name),
+                    lw=2.6 if base.startswith("proposed") else 1.4)
+            if any(s > 0):
+                ax.fill_between(x, y - s, y + s, color=colors[base], alpha=0.12)
+        cfg = summary["config"]
+        ax.set_title(f"{task}: success vs training time-steps ({len(cfg['layouts'])} layout(s), "
+                     f"{len(cfg['seeds'])} seed(s), {cfg['test_episodes']} test episodes)")
+        ax.set_xlabel("time-steps of training data")
+        ax.set_ylabel("success rate")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        fig.tight_layout()
+        path = Path(path_for(task))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(str(path))
+    return written
+
+
+# -- the command -----------------------------------------------------------------------------------
+def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    parser.add_argument("--quick", action="store_true", help="the small grid (under 10 minutes on 2 cores)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results directory (default bench/results/paper, with --quick bench/results/paper-quick)")
+    parser.add_argument("--plots", type=Path, default=REPO / "docs" / "img", help="where the PNGs go")
+    parser.add_argument("--tasks", nargs="+", default=None)
+    parser.add_argument("--layouts", nargs="+", type=int, default=None)
+    parser.add_argument("--sizes", nargs="+", type=int, default=None, help="training episodes per size")
+    parser.add_argument("--seeds", nargs="+", type=int, default=None)
+    parser.add_argument("--methods", nargs="+", default=None, choices=METHODS)
+    parser.add_argument("--test-episodes", type=int, default=None)
+    parser.add_argument("--held-out-episodes", type=int, default=None)
+    parser.add_argument("--max-epochs", type=int, default=None)
+    parser.add_argument("--cem-samples", type=int, default=None)
+    parser.add_argument("--cem-iterations", type=int, default=None)
+    parser.add_argument("--weightings", nargs="+", type=float, default=None)
+    parser.add_argument("--modelfree-max-steps", type=int, default=None)
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes for independent (seed, task, layout) groups (default: 2 with --quick, else 1)")
+    args = parser.parse_args(argv)
+    config = QUICK if args.quick else FULL
+    overrides = {k: v for k, v in {
+        "tasks": args.tasks, "layouts": args.layouts, "sizes": args.sizes, "seeds": args.seeds,
+        "methods": args.methods, "test_episodes": args.test_episodes, "held_out_episodes": args.held_out_episodes,
+        "max_epochs": args.max_epochs, "cem_samples": args.cem_samples, "cem_iterations": args.cem_iterations,
+        "weightings": args.weightings, "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
+    for k in ("tasks", "layouts", "sizes", "seeds", "methods", "weightings"):
+        if k in overrides:
+            overrides[k] = tuple(overrides[k])
+    config = replace(config, **overrides)
+    out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
+    workers = args.workers if args.workers is not None else (2 if args.quick else 1)
+    return config, out, args.plots, max(1, workers)
+
+
+def check_directory(config: PaperConfig, out: Path) -> None:
+    """``out`` holds results of ``config`` only: record it there, or refuse a different one."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "config.json"
+    doc = json.loads(json.dumps(config.to_json()))
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old != doc:
+            changed = sorted(k for k in set(old) | set(doc) if old.get(k) != doc.get(k))
+            raise SystemExit(f"{out} holds results of another configuration (differs in {', '.join(changed)}); "
+                             "use another --out")
+    else:
+        path.write_text(json.dumps(doc, indent=1))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    torch.set_num_threads(1)
+    config, out, plots, workers = parse(argv)
+    check_directory(config, out)
+    started = time.perf_counter()
+    log(f"paper benchmark -> {out}")
+    counts = run_grid(config, out, workers)
+    summary = aggregate(config, out)
+    summary["machine"] = machine()
+    summary["run"] = {**counts, "workers": workers, "wall_seconds": time.perf_counter() - started,
+                      "command": " ".join(["python", "bench/paper.py", *(sys.argv[1:] if argv is None else argv)])}
+    summary["plots"] = plot(summary, lambda task: plots / f"results_{out.name.replace('-', '_')}_{task}.png")
+    target = out.parent / f"{out.name}.json"
+    target.write_text(json.dumps(summary, indent=1))
+    (out.parent / f"{out.name}.md").write_text(markdown(summary))
+    log(f"{counts['run']} cells run, {counts['skipped']} skipped, {summary['run']['wall_seconds']:.0f}s; "
+        f"wrote {target} and {out.parent / (out.name + '.md')}")
+    print(markdown(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

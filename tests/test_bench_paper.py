@@ -1,0 +1,206 @@
+"""``bench/paper.py``: its metric code on hand-made cases, resuming, and its rollouts against the simulator's."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from bench import paper  # noqa: E402
+from bench import paper_runs as runs  # noqa: E402
+from bench.paper_metrics import (  # noqa: E402
+    CellKey,
+    CellStore,
+    curves,
+    first_reaching,
+    macro_f1,
+    mean_table,
+    predicted_values,
+    reward_table,
+    success_summary,
+)
+from model.synthetic import GridTask, generate  # noqa: E402
+
+
+def test_recall_precision_of_a_confusion_counted_by_hand() -> None:
+    true = np.array([0, 0, 0, 1, 1, 0, 1, 0], dtype=float)
+    pred = np.array([0, 1, 1, 1, 0, 0, 1, 0], dtype=float)
+    # reward 1: 3 true, 4 predicted, 2 both -> recall 2/3, precision 2/4
+    # reward 0: 5 true, 4 predicted, 3 both -> recall 3/5, precision 3/4
+    table = reward_table(true, pred)
+    assert table["1.0"]["recall"] == pytest.approx(2 / 3) and table["1.0"]["precision"] == pytest.approx(0.5)
+    assert table["0.0"]["recall"] == pytest.approx(0.6) and table["0.0"]["precision"] == pytest.approx(0.75)
+    assert (table["1.0"]["n_true"], table["1.0"]["n_predicted"], table["1.0"]["n_correct"]) == (3, 4, 2)
+    # A model that never predicts 1: recall 0, precision undefined.
+    never = reward_table(true, np.zeros(8))
+    assert never["1.0"]["recall"] == 0.0 and never["1.0"]["precision"] is None
+    assert never["0.0"]["recall"] == 1.0 and never["0.0"]["precision"] == pytest.approx(5 / 8)
+    # F1: reward 1 -> 2 (1/2)(2/3) / (7/6) = 4/7; reward 0 -> 2 (3/4)(3/5) / (27/20) = 2/3
+    assert macro_f1(table) == pytest.approx((4 / 7 + 2 / 3) / 2)
+    assert macro_f1(never) == pytest.approx((0 + 2 * (5 / 8) / (1 + 5 / 8)) / 2)
+
+
+def test_predicted_values_take_the_most_probable_reward() -> None:
+    probs = np.array([[0.9, 0.1], [0.4, 0.6], [0.5, 0.5]])
+    assert predicted_values(probs, [0.0, 1.0]).tolist() == [0.0, 1.0, 0.0]
+    with pytest.raises(ValueError):
+        predicted_values(probs, [0.0])
+
+
+def test_success_summary() -> None:
+    s = success_summary([True, False, True, True], [5, 100, 7, 8])
+    assert s == {"episodes": 4, "successes": 3, "rate": 0.75, "mean_length": 30.0}
+    with pytest.raises(ValueError):
+        success_summary([True], [1, 2])
+
+
+def cell(method: str, layout: int, size: int, seed: int, rate: float, steps: int, variant: str = "default",
+         reward: dict | None = None) -> dict[str, Any]:
+    return {"method": method, "task": "painting", "layout": layout, "size": size, "seed": seed, "steps": steps,
+            "success": {variant: {"rate": rate}}, "reward": reward}
+
+
+def test_curves_average_layouts_then_seeds() -> None:
+    cells = [
+        # size 50: seed 0 layouts (0.2, 0.4) -> 0.3; seed 1 layouts (0.5, 0.7) -> 0.6; mean 0.45, std 0.15
+        cell("a", 0, 50, 0, 0.2, 4000), cell("a", 1, 50, 0, 0.4, 5000),
+        cell("a", 0, 50, 1, 0.5, 4200), cell("a", 1, 50, 1, 0.7, 4800),
+        # size 100: everyone at 0.95 or 1 -> mean 0.975 reaches 95 %
+        cell("a", 0, 100, 0, 1.0, 9000), cell("a", 1, 100, 0, 0.9, 9400),
+        cell("a", 0, 100, 1, 1.0, 9100), cell("a", 1, 100, 1, 1.0, 9500),
+        cell("b", 0, 50, 0, 0.1, 4000, "cem"), cell("b", 0, 100, 0, 0.94, 9000, "cem"),
+    ]
+    out = curves(cells)["painting"]
+    a50, a100 = out["a"]
+    assert a50["mean"] == pytest.approx(0.45) and a50["std"] == pytest.approx(0.15)
+    assert a50["steps"] == pytest.approx(4500) and a50["seeds"] == 2 and a50["layouts"] == 2
+    assert a100["mean"] == pytest.approx(0.975)
+    assert first_reaching(out["a"]) == pytest.approx(9250)
+    assert first_reaching(out["b+cem"]) is None  # 0.94 < 0.95
+    assert first_reaching(out["b+cem"], threshold=0.9) == pytest.approx(9000)
+
+
+def test_mean_table_pools_the_counts() -> None:
+    one = {"1.0": {"n_true": 2, "n_predicted": 0, "n_correct": 0}}
+    two = {"1.0": {"n_true": 8, "n_predicted": 10, "n_correct": 6}}
+    table = mean_table([cell("m", 0, 50, 0, 0, 1, reward=one), cell("m", 1, 50, 0, 0, 1, reward=two)])
+    row = table["painting"]["m"][50]["1.0"]
+    assert row["recall"] == pytest.approx(6 / 10) and row["precision"] == pytest.approx(6 / 10)
+    assert row["cells"] == 2
+
+
+def test_store_writes_whole_files(tmp_path: Path) -> None:
+    store = CellStore(tmp_path)
+    key = CellKey("lstm", "tire", 3, 200, 1)
+    assert not store.done(key)
+    store.write(key, {"steps": np.int64(7), "success": {"cem": {"rate": np.float64(0.5)}}})
+    assert store.done(key) and store.read(key)["steps"] == 7 and store.read(key)["layout"] == 3
+    assert [p.name for p in (tmp_path / "cells").iterdir()] == [key.filename]
+
+
+def fake_result(steps: int) -> dict[str, Any]:
+    return {"steps": steps, "reward": reward_table(np.array([0.0, 1.0]), np.array([0.0, 1.0])),
+            "success": {"default": {"rate": 1.0}}, "train_seconds": 0.0}
+
+
+def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple] = []
+    monkeypatch.setattr(runs, "cached_dataset",
+                        lambda cache, task, layout, n, seed: generate(GridTask.painting(), n, seed=seed))
+    monkeypatch.setattr(runs, "run_proposed", lambda task, layout, train, held, setup, seed: (
+        calls.append(("proposed", layout, train.n_episodes, seed)) or fake_result(train.n_steps)))
+    monkeypatch.setattr(runs, "run_baseline", lambda name, task, layout, train, held, setup, seed: (
+        calls.append((name, layout, train.n_episodes, seed)) or fake_result(train.n_steps)))
+    monkeypatch.setattr(runs, "run_modelfree", lambda algo, task, layout, seed, checkpoints, setup: (
+        calls.append((algo, layout, tuple(sorted(checkpoints)), seed))
+        or {n: fake_result(s) for n, s in checkpoints.items()}))
+    config = paper.PaperConfig(tasks=("painting",), layouts=(0, 1), sizes=(3, 5), seeds=(0,), test_episodes=2,
+                               held_out_episodes=2, methods=("proposed", "lstm", "a2c"))
+    assert paper.run_grid(config, tmp_path) == {"run": 12, "skipped": 0}
+    assert ("proposed", 1, 5, 0) in calls and ("a2c", 0, (3, 5), 0) in calls and len(calls) == 10
+    calls.clear()
+    assert paper.run_grid(config, tmp_path) == {"run": 0, "skipped": 12}
+    assert calls == []
+    # Lose two cells: only those run again (the model-free run only for its missing size).
+    store = CellStore(tmp_path)
+    store.path(CellKey("lstm", "painting", 1, 5, 0)).unlink()
+    store.path(CellKey("a2c", "painting", 0, 3, 0)).unlink()
+    assert paper.run_grid(config, tmp_path) == {"run": 2, "skipped": 10}
+    assert sorted(calls) == [("a2c", 0, (3,), 0), ("lstm", 1, 5, 0)]
+    summary = paper.aggregate(config, tmp_path)
+    assert summary["cells"] == {"expected": 12, "found": 12}
+    assert summary["first_95"]["painting"]["proposed"] is not None
+    text = paper.markdown(summary)
+    assert "| painting r=1 | 1.00 / 1.00 | 1.00 / 1.00 |" in text
+    written = paper.plot(summary, lambda task: tmp_path / f"{task}.png")
+    assert Path(written[0]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_directory_keeps_one_configuration(tmp_path: Path) -> None:
+    paper.check_directory(paper.QUICK, tmp_path)
+    paper.check_directory(paper.QUICK, tmp_path)
+    assert json.loads((tmp_path / "config.json").read_text())["sizes"] == list(paper.QUICK.sizes)
+    with pytest.raises(SystemExit, match="another configuration"):
+        paper.check_directory(paper.FULL, tmp_path)
+
+
+def test_quick_is_smaller_than_full_in_every_dimension() -> None:
+    quick, full = paper.QUICK, paper.FULL
+    assert len(quick.layouts) < len(full.layouts) and len(quick.sizes) < len(full.sizes)
+    assert len(quick.seeds) < len(full.seeds) and quick.test_episodes < full.test_episodes
+    assert set(quick.methods) == set(full.methods) == set(paper.METHODS)
+    config, out, _, workers = paper.parse(["--quick", "--sizes", "7", "9", "--methods", "lstm"])
+    assert config.sizes == (7, 9) and config.methods == ("lstm",) and out.name == "paper-quick" and workers == 2
+
+
+class BatchScripted:
+    def __init__(self, task: str, layout: int, b: int) -> None:
+        from simulator.scripted import ScriptedPolicy
+
+        self.policies = [ScriptedPolicy(task, layout) for _ in range(b)]
+        self.attribute = self.policies[0].attribute
+
+    def act(self, observations: dict[str, np.ndarray], alive: np.ndarray) -> np.ndarray:
+        return np.array([p.act({self.attribute: observations[self.attribute][i]})
+                         for i, p in enumerate(self.policies)])
+
+
+def test_lockstep_rollouts_meet_the_start_cells_of_run_policy() -> None:
+    """The scripted optimal policy run in lockstep takes exactly the steps it takes under ``run_policy``."""
+    from simulator.rollout import run_policy
+
+    for task, layout in (("painting", 4), ("tire", 2)):
+        lockstep = runs.run_lockstep(task, layout, lambda b, t=task, la=layout: BatchScripted(t, la, b), 7, 11, 3)
+        reference = run_policy(task, layout, "scripted", 7, 11)
+        assert lockstep["rate"] == reference.success_rate == 1.0
+        assert lockstep["mean_length"] == pytest.approx(np.mean([e.length for e in reference.episodes]))
+
+
+def test_the_optimal_path_guide_proposes_the_scripted_path() -> None:
+    from simulator.scripted import ScriptedPolicy
+    from simulator.tasks import get_task
+
+    info = get_task("tire")
+    env = info.make(1)
+    try:
+        obs, _ = env.reset(seed=3)
+        guide, oracle = runs.OptimalPathGuide("tire", 1), ScriptedPolicy("tire", 1)
+        guide.reset()
+        (plan,) = guide.propose({info.attribute: obs})
+        taken = []
+        done = False
+        while not done:
+            taken.append(oracle.act({info.attribute: obs}))
+            obs, _, terminated, truncated, step_info = env.step(taken[-1])
+            done = terminated or truncated
+    finally:
+        env.close()
+    assert step_info["success"] and plan == taken
