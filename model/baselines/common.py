@@ -173,7 +173,9 @@ class Sequences:
     """``(B, T)`` bool: the step exists."""
 
     @staticmethod
-    def build(dataset: Dataset, norm: Normaliser) -> Sequences:
+    def build(dataset: Dataset, norm: Normaliser, targets: bool = True) -> Sequences:
+        """Padded tensors of ``dataset``; ``targets=False`` (prediction only) allows reward values the model
+        never saw (their ``reward_index`` is 0)."""
         obs = concat_observations(dataset)
         lengths = dataset.episode_lengths
         b, t_max, d = dataset.n_episodes, int(lengths.max()), norm.dim
@@ -191,7 +193,8 @@ class Sequences:
             delta[i, :n] = (np.diff(o, axis=0) - norm.delta_mean) / norm.delta_std
             actions[i, :n] = dataset.actions[so[i]:so[i + 1]]
             rewards[i, :n] = dataset.rewards[so[i]:so[i + 1]]
-            reward_index[i, :n] = norm.reward_index(dataset.rewards[so[i]:so[i + 1]])
+            if targets:
+                reward_index[i, :n] = norm.reward_index(dataset.rewards[so[i]:so[i + 1]])
             mask[i, :n] = True
         prev = np.zeros_like(rewards)
         prev[:, 1:] = rewards[:, :-1]
@@ -456,7 +459,7 @@ class SequenceWorldModel:
         """Teacher-forced predictions at every flat step: ``(reward probs (N, K), next observation (N, D))``."""
         if [(a.name, a.dim) for a in dataset.attributes] != [(a.name, a.dim) for a in self.norm.attributes]:
             raise ModelError(f"the dataset's attributes differ from the model's {self.norm.attributes}")
-        seqs = Sequences.build(dataset, self.norm)
+        seqs = Sequences.build(dataset, self.norm, targets=False)
         delta, logits = self.net.sequence(seqs.obs[:, :-1], seqs.actions, seqs.prev_rewards)
         mask = seqs.mask.numpy()
         probs = torch.softmax(logits, dim=-1).double().numpy()[mask]

@@ -247,3 +247,15 @@ def test_fit_horizon() -> None:
     assert fit_horizon([1, 2, 3, 4, 5], 3).tolist() == [1, 2, 3]
     with pytest.raises(ValueError):
         fit_horizon([], 3)
+
+
+def test_held_out_rewards_the_model_never_saw() -> None:
+    """Training data without a success: the model knows only reward 0, yet scores episodes that have one."""
+    task = GridTask.painting()
+    quiet = generate(task, 40, seed=0)
+    idx = [i for i in range(quiet.n_episodes) if quiet.episode(i).rewards.max() == 0][:6]
+    model = train_baseline("markov_mlp", quiet.subset(idx), tiny_config("markov_mlp"), seed=0)
+    assert model.reward_support == [0.0]
+    evaluation = model.evaluate(quiet)
+    assert evaluation.reward["1.0"].n_true > 0 and evaluation.reward["1.0"].recall == 0.0
+    assert evaluation.reward["1.0"].precision is None
