@@ -1,6 +1,6 @@
 """Reproduce the paper's evaluation (Table "Recall / Precision", the success-vs-data figure) with its baselines.
 
-    .venv/bin/python bench/paper.py                  # the full grid: hours on 2 cores, resumable
+    .venv/bin/python bench/paper.py                  # the full grid: days on 2 cores, resumable
     .venv/bin/python bench/paper.py --quick          # a small grid, under 10 minutes on 2 cores
     .venv/bin/python bench/paper.py --out DIR        # results under DIR (default bench/results/paper/)
 
@@ -80,8 +80,10 @@ class PaperConfig:
     """Epoch budget of the DBN and of every baseline (the demo's DBN budget)."""
     cem_horizon: int = 15
     """Covers every optimal path of both tasks (at most 13 steps)."""
-    cem_samples: int = 256
-    cem_iterations: int = 4
+    cem_samples: int = 64
+    """Candidate sequences per CEM iteration (elites: an eighth, at most 25). The planner dominates the cost:
+    samples x iterations x test episodes x 100 steps model calls per cell."""
+    cem_iterations: int = 3
     weightings: tuple[float, ...] = (0.0, 0.5, 1.0)
     """Reward-weighting exponents tried per baseline and cell (the best on its own early-stopping episodes wins)."""
     oracle: bool = True
