@@ -27,9 +27,9 @@ from bench.paper_metrics import macro_f1, predicted_values, reward_table, succes
 from model.baselines import BatchCEM, make_config, train_baseline
 from model.baselines.common import SequenceWorldModel
 from model.data import Dataset, load_dataset, save_dataset
-from model.dbn import DBNModel, DBNState, FitConfig, fit_dbn, split_episodes
+from model.dbn import FitConfig, fit_dbn, split_episodes
 from model.discovery import DiscoveryConfig, discover
-from model.planning import CEMConfig, StepPrediction, ValueIterationPlanner
+from model.planning import CEMConfig, ValueIterationPlanner
 from simulator.collect import collect_dataset
 from simulator.painting import PaintingLayout
 from simulator.rollout import run_policy
@@ -167,35 +167,6 @@ class OptimalPathGuide:
         return [list(self.plans[state])]
 
 
-class DBNBatch:
-    """The DBN as a batch world model (``reset_batch``) for :class:`model.baselines.BatchCEM`."""
-
-    def __init__(self, model: DBNModel) -> None:
-        self.model = model
-
-    @property
-    def n_actions(self) -> int:
-        return self.model.n_actions
-
-    def reset(self, observation: Mapping[str, np.ndarray], copies: int = 1) -> DBNState:
-        return self.model.reset(observation, copies)
-
-    def reset_batch(self, observations: Mapping[str, np.ndarray]) -> DBNState:
-        obs = {a.name: np.asarray(observations[a.name], dtype=np.float64).reshape(-1, a.dim)
-               for a in self.model.attributes}
-        n = next(iter(obs.values())).shape[0]
-        return DBNState(obs, np.zeros((n, len(self.model.memory_units)), dtype=np.int8))
-
-    def tile(self, state: DBNState, copies: int) -> DBNState:
-        return self.model.tile(state, copies)
-
-    def predict_step(self, state: DBNState, actions: np.ndarray) -> StepPrediction:
-        return self.model.predict_step(state, actions)
-
-    def advance(self, state: DBNState, actions: np.ndarray, next_observations: Mapping[str, np.ndarray]) -> DBNState:
-        return self.model.advance(state, actions, next_observations)
-
-
 def cem_success(model: Any, task: str, layout: int, setup: Setup, seed: int, test_seed: int,
                 oracle: bool) -> dict[str, Any]:
     """Success of batched CEM over ``model`` on the test episodes (with the optimal path seeded if ``oracle``)."""
@@ -241,7 +212,7 @@ def run_proposed(task: str, layout: int, train: Dataset, held_out: Dataset, setu
     seconds["test"] = time.perf_counter() - t
     success = {"default": success_summary([e.success for e in rollout.episodes], [e.length for e in rollout.episodes])}
     if setup.proposed_cem:
-        success["cem"] = cem_success(DBNBatch(model), task, layout, setup, seed, seeds_of(seed)["test"], False)
+        success["cem"] = cem_success(model, task, layout, setup, seed, seeds_of(seed)["test"], False)
     return {
         "steps": train.n_steps,
         "reward": table,

@@ -1,7 +1,8 @@
 """Scaling benchmark (not a test): how discovery's cost grows with the data, and what Ray adds.
 
     .venv/bin/python bench/scaling.py [--sizes 10000 100000 1000000] [--mapper-steps 50000] [--jobs 20]
-                                      [--stream-steps 1000000] [--parts sizes mapper jobs streaming threads] [--quick]
+                                      [--stream-steps 1000000] [--stream-discovery-sizes 1000000 ... 30000000]
+                                      [--parts sizes mapper jobs streaming threads stream-discovery] [--quick]
 
 1. discovery wall time and peak resident memory versus steps (painting, random exploration,
    100-step episodes), each size in a fresh subprocess; the log-log slope of time and memory.
@@ -16,6 +17,10 @@
 4. screening (``model.streaming``) of a ``--stream-steps`` NPZ read in chunks against the
    same screening in memory: wall time, peak memory, the largest difference of the entropies.
 5. serial discovery with 1 and 2 torch threads (every other part uses 1, as the job workers do).
+6. discovery over the stream (``model.streaming.discover_npz``: the search on a 500k-step sample,
+   the check and the entropies on every step, chunks of 100k steps) of NPZ files written chunk by
+   chunk (``NpzWriter``) from 1M to ``--stream-discovery-sizes`` steps: wall time and peak memory,
+   beside in-memory discovery of the same files up to ``--in-memory-max`` steps.
 
 Every part runs in its own subprocess (its own peak memory, no Ray left behind). Prints
 tables and writes ``bench/results/scaling.json`` (``--parts`` runs some parts and keeps the
@@ -154,6 +159,34 @@ print(json.dumps({"mode": mode, "wall_s": time.perf_counter() - t, "peak_rss_mib
 """
 
 
+STREAM_DISCOVERY_WRITE_CHILD = PRELUDE + r"""
+from model.streaming import NpzWriter
+steps, seed, path = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+written, part = 0, 0
+writer = None
+while written < steps:  # chunks of ~100k steps: the writer never holds the dataset
+    chunk = sized(min(100_000, steps - written), seed * 100_003 + part)
+    writer = writer or NpzWriter(path, chunk.attributes, chunk.action_space, name="painting")
+    writer.add(chunk)
+    written, part = written + chunk.n_steps, part + 1
+writer.close()
+print(json.dumps({"steps": written, "npz_mib": os.path.getsize(path) / 2**20, "peak_rss_mib": peak_mib()}))
+"""
+
+STREAM_DISCOVERY_CHILD = PRELUDE + r"""
+mode, path = sys.argv[1], sys.argv[2]
+t = time.perf_counter()
+if mode == "stream":
+    from model.streaming import discover_npz
+    graph = discover_npz(path, DiscoveryConfig(seed=0))
+else:
+    from model.data import Dataset
+    graph = discover(Dataset.from_npz(path), DiscoveryConfig(seed=0))
+print(json.dumps({"mode": mode, "wall_s": time.perf_counter() - t, "peak_rss_mib": peak_mib(),
+                  "units": [[u.attribute, list(u.center), u.radius, u.target] for u in graph.memory_units],
+                  "reward_entropy": graph.conditional_entropy["reward"]}))
+"""
+
 THREADS_CHILD = PRELUDE + r"""
 threads, steps, seed = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 torch.set_num_threads(threads)
@@ -269,6 +302,34 @@ def threads_part(steps: int, seed: int) -> dict:
     return {"rows": rows}
 
 
+def stream_discovery_part(sizes: list[int], seed: int, in_memory_max: int) -> dict:
+    print(f"\n6. discovery over the stream (sample 500k steps, chunks 100k) vs in memory (to {in_memory_max} steps)\n"
+          f"{'steps':>10} {'NPZ MiB':>8} {'mode':>9} {'wall s':>8} {'peak MiB':>9}  units")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="lgstreamdisc") as tmp:
+        for steps in sizes:
+            path = str(Path(tmp) / f"data_{steps}.npz")
+            written = child(STREAM_DISCOVERY_WRITE_CHILD, steps, seed, path, timeout=3600)
+            modes = ["stream"] + (["in-memory"] if steps <= in_memory_max else [])
+            for mode in modes:
+                row = {"steps": written["steps"], "npz_mib": written["npz_mib"],
+                       "writer_peak_rss_mib": written["peak_rss_mib"],
+                       **child(STREAM_DISCOVERY_CHILD, mode, path, timeout=3600)}
+                rows.append(row)
+                units = "; ".join(f"{a} {c} r={r:.2f} -> {t}" for a, c, r, t in row["units"]) or "none"
+                print(f"{row['steps']:10d} {row['npz_mib']:8.0f} {mode:>9} {row['wall_s']:8.1f} "
+                      f"{row['peak_rss_mib']:9.0f}  {units}")
+            Path(path).unlink()
+    stream = [r for r in rows if r["mode"] == "stream"]
+    result = {"rows": rows, "sample_steps": 500_000, "chunk_steps": 100_000}
+    if len(stream) >= 2:
+        xs = [r["steps"] for r in stream]
+        result["slope_wall"] = slope(xs, [r["wall_s"] for r in stream])
+        result["slope_peak_rss"] = slope(xs, [r["peak_rss_mib"] for r in stream])
+        print(f"stream log-log slopes: wall {result['slope_wall']:.2f}, peak memory {result['slope_peak_rss']:.2f}")
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000, 10_000_000])
@@ -278,11 +339,17 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--stream-steps", type=int, default=1_000_000)
     parser.add_argument("--stream-chunk", type=int, default=100_000)
-    parser.add_argument("--parts", nargs="+", default=["sizes", "mapper", "jobs", "streaming", "threads"])
+    parser.add_argument("--stream-discovery-sizes", type=int, nargs="+",
+                        default=[1_000_000, 3_000_000, 10_000_000, 30_000_000])
+    parser.add_argument("--in-memory-max", type=int, default=3_000_000,
+                        help="part 6 also runs in-memory discovery up to this many steps")
+    parser.add_argument("--parts", nargs="+",
+                        default=["sizes", "mapper", "jobs", "streaming", "threads", "stream-discovery"])
     parser.add_argument("--quick", action="store_true", help="10k and 100k steps, 10k for the mappers, 6 jobs")
     args = parser.parse_args()
     if args.quick:
         args.sizes, args.mapper_steps, args.jobs, args.stream_steps = [10_000, 100_000], 10_000, 6, 100_000
+        args.stream_discovery_sizes, args.in_memory_max = [200_000, 1_000_000], 200_000
     started = time.perf_counter()
     report: dict = {"command": "python " + " ".join(sys.argv), "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
                     "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
@@ -297,10 +364,12 @@ def main() -> None:
         report["streaming"] = streaming_part(args.stream_steps, args.seed, args.stream_chunk)
     if "threads" in args.parts:
         report["threads"] = threads_part(min(args.mapper_steps, 10_000), args.seed)
+    if "stream-discovery" in args.parts:
+        report["stream-discovery"] = stream_discovery_part(args.stream_discovery_sizes, args.seed, args.in_memory_max)
     report["machine"]["load_avg_at_end"] = os.getloadavg()
     report["total_s"] = time.perf_counter() - started
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    if RESULTS.exists() and set(args.parts) != {"sizes", "mapper", "jobs", "streaming", "threads"}:
+    if RESULTS.exists() and set(args.parts) != {"sizes", "mapper", "jobs", "streaming", "threads", "stream-discovery"}:
         previous = json.loads(RESULTS.read_text())  # parts not run now keep their last figures and command
         this_run = {k: report[k] for k in ("command", "when", "machine", "total_s")}
         report = {**previous, **{k: v for k, v in report.items() if k in args.parts},

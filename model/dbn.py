@@ -79,7 +79,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from model.data import ActionSpace, AttributeSpec, Dataset, Episode
-from model.errors import ConfigError, DatasetError, GraphError, ModelError
+from model.errors import ConfigError, DatasetError, GraphError, ModelError, check_options
 from model.graph import CausalGraph
 from model.memory import MemoryUnit, latch_trace, memory_values
 from model.metrics import RecallPrecision, recall_precision
@@ -139,9 +139,7 @@ class FitConfig:
             ("min_scale", self.min_scale > 0),
             ("max_reward_values", self.max_reward_values >= 1),
         ]
-        for name, ok in checks:
-            if not ok:
-                raise ConfigError(f"invalid value {getattr(self, name)!r}", field=name)
+        check_options(self, checks)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -840,6 +838,12 @@ class DBNModel:
         obs = {n: np.repeat(np.asarray(observation[n], dtype=np.float64).reshape(1, -1), copies, axis=0)
                for n in self._obs_names()}
         return DBNState(obs, np.zeros((copies, len(self.memory_units)), dtype=np.int8))
+
+    def reset_batch(self, observations: Mapping[str, np.ndarray]) -> DBNState:
+        """States of ``n`` rollouts, each at the first observation of its own episode (``{attr: (n, dim)}``)."""
+        obs = {a.name: np.asarray(observations[a.name], dtype=np.float64).reshape(-1, a.dim) for a in self.attributes}
+        n = next(iter(obs.values())).shape[0]
+        return DBNState(obs, np.zeros((n, len(self.memory_units)), dtype=np.int8))
 
     def tile(self, state: DBNState, copies: int) -> DBNState:
         """Each rollout of ``state`` repeated ``copies`` times (rollout-major)."""

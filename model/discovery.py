@@ -49,7 +49,7 @@ from model.entropy import (
     make_estimator,
     plugin_conditional_entropy,
 )
-from model.errors import ConfigError, DatasetError
+from model.errors import ConfigError, DatasetError, check_options
 from model.graph import CausalGraph, Variable
 from model.memory import MemoryUnit, latch_trace
 from model.progress import ProgressCallback, silent
@@ -125,9 +125,7 @@ class DiscoveryConfig:
         ]
         if self.bins is not None:
             checks.append(("bins", self.bins >= 1, "must be >= 1"))
-        for name, ok, message in checks:
-            if not ok:
-                raise ConfigError(message, field=name)
+        check_options(self, checks)
         if self.restarts + self.cell_seeds == 0:
             raise ConfigError("restarts + cell_seeds must be >= 1", field="restarts")
 

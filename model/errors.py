@@ -47,6 +47,19 @@ class ConfigError(LatchgraphError, ValueError):
         self.field = field
 
 
+def check_options(config: object, checks: list[tuple[str, bool]] | list[tuple[str, bool, str]]) -> None:
+    """Raise :class:`ConfigError` for the first ``(field, ok[, message])`` of ``checks`` that is not ok.
+
+    The message defaults to the field's value ("invalid value 0"); the config dataclasses
+    call this from ``__post_init__`` so a bad option fails where it is made.
+    """
+    for check in checks:
+        name, ok = check[0], check[1]
+        if not ok:
+            message = check[2] if len(check) > 2 else f"invalid value {getattr(config, name)!r}"
+            raise ConfigError(message, field=name)
+
+
 class GraphError(LatchgraphError, ValueError):
     """A causal graph document is malformed or does not match a dataset."""
 

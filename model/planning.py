@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from model.errors import ConfigError, ModelError
+from model.errors import ConfigError, ModelError, check_options
 from model.planning_grid import CellLookup
 from model.progress import ProgressCallback, silent
 
@@ -323,9 +323,7 @@ class CEMConfig:
             ("discount", 0 <= self.discount <= 1),
             ("smoothing", 0 <= self.smoothing <= 1),
         ]
-        for name, ok in checks:
-            if not ok:
-                raise ConfigError(f"invalid value {getattr(self, name)!r}", field=name)
+        check_options(self, checks)
 
 
 def imagined_returns(model: WorldModel, state: Any, sequences: np.ndarray, discount: float,
@@ -357,6 +355,13 @@ class CEMPolicy:
     def reset(self) -> None:
         self._state, self._last_action, self._plan = None, None, None
 
+    def extra_candidates(self, observation: dict[str, np.ndarray]) -> list[np.ndarray]:
+        """Sequences put among the candidates of every iteration of this decision (rows 2, 3, ...).
+
+        None here; :class:`model.baselines.GuidedCEMPolicy` adds an oracle's optimal path.
+        """
+        return []
+
     def act(self, observation: dict[str, np.ndarray]) -> int:
         cfg, model = self.config, self.model
         if self._state is None or self._last_action is None:
@@ -364,6 +369,7 @@ class CEMPolicy:
         else:
             nxt = {k: np.asarray(v, dtype=np.float64).reshape(1, -1) for k, v in observation.items()}
             self._state = model.advance(self._state, np.array([self._last_action]), nxt)
+        extra = self.extra_candidates(observation)[: max(0, cfg.samples - 2)]
         n_act = model.n_actions
         probs = np.full((cfg.horizon, n_act), 1.0 / n_act)
         best_seq, best_ret = None, -np.inf
@@ -372,7 +378,9 @@ class CEMPolicy:
             if self._plan is not None:  # warm start: last step's plan, shifted by one
                 seqs[0] = np.concatenate([self._plan[1:], self._plan[-1:]])
             if best_seq is not None:
-                seqs[1] = best_seq
+                seqs[1 % cfg.samples] = best_seq
+            for j, sequence in enumerate(extra):
+                seqs[2 + j] = sequence
             returns = imagined_returns(model, model.tile(self._state, cfg.samples), seqs, cfg.discount,
                                        cfg.terminal_on_reward)
             order = np.argsort(-returns, kind="stable")

@@ -28,8 +28,10 @@ What this covers, and what it does not (yet):
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import inspect
 import json
+import math
 import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -39,9 +41,12 @@ from typing import IO, Any
 import numpy as np
 
 from model.data import ActionSpace, AttributeSpec, Dataset
-from model.discovery import ACTION, REWARD, DiscoveryConfig
+from model.discovery import ACTION, REWARD, DiscoveryConfig, TaskMapper, discover
 from model.discretize import Discretizer
-from model.errors import ConfigError, DatasetError
+from model.errors import ConfigError, DatasetError, check_options
+from model.graph import CausalGraph
+from model.memory import MemoryUnit, latch_trace
+from model.progress import ProgressCallback, silent
 
 MAX_EXACT: int = inspect.signature(Discretizer.fit).parameters["max_exact"].default
 """Distinct values per dimension up to which cells are exact (the default of ``Discretizer.fit``)."""
@@ -117,6 +122,25 @@ class NpzChunks:
     @property
     def n_steps(self) -> int:
         return int(self.episode_lengths.sum())
+
+    def sha256(self) -> str:
+        """``Dataset.sha256`` of the archive's dataset, read member by member in blocks."""
+        digest = hashlib.sha256()
+        header = {"attributes": [a.to_json() for a in self.attributes], "action_space": self.action_space.to_json()}
+        digest.update(json.dumps(header, sort_keys=True).encode())
+        digest.update(self.episode_lengths.astype("<i8").tobytes())
+        action_dtype = "<i8" if self.action_space.discrete else "<f8"
+        members = [("actions", action_dtype), ("rewards", "<f8")] + [(f"obs.{a.name}", "<f8") for a in self.attributes]
+        with zipfile.ZipFile(self.path) as archive:
+            for member, dtype in members:
+                stream = _NpyStream(archive, f"{member}.npy")
+                try:
+                    rows, block = stream.shape[0], max(1, (1 << 22) // max(stream._row_bytes, 1))
+                    for start in range(0, rows, block):
+                        digest.update(stream.read(min(block, rows - start)).astype(dtype).tobytes())
+                finally:
+                    stream.close()
+        return digest.hexdigest()
 
     def episode_ranges(self) -> list[tuple[int, int]]:
         """``[(first, end), ...]`` episode index ranges of the chunks."""
@@ -258,6 +282,8 @@ class CountTable:
         return int(self.counts.sum())
 
     def add(self, x: np.ndarray, parents: list[np.ndarray]) -> None:
+        if np.asarray(x).shape[0] == 0:
+            return
         rows = np.stack([*[np.asarray(p, dtype=np.int64) for p in parents], np.asarray(x, dtype=np.int64)], axis=1)
         keys, counts = np.unique(rows, axis=0, return_counts=True)
         self._combine(keys, counts)
@@ -338,3 +364,338 @@ def screen_npz(
         h = table.entropy()
         result[var] = Screening(var, tuple(chosen[var]), h, h > config.epsilon, table.n, int(table.counts.shape[0]))
     return result
+
+
+# -- writing ------------------------------------------------------------------------------------------------
+class NpzWriter:
+    """Append episodes to a dataset NPZ without holding the dataset: ``add`` chunks, then ``close``.
+
+    Each array grows in a raw temporary file beside ``path``; ``close`` writes the archive
+    (the format of ``Dataset.to_npz_bytes``, deflate-compressed, zip64 for large members),
+    copying the raw files in blocks. Nothing is written at ``path`` until ``close``.
+    """
+
+    def __init__(self, path: str | Path, attributes: tuple[AttributeSpec, ...], action_space: ActionSpace,
+                 name: str = "dataset") -> None:
+        self.path = Path(path)
+        self.attributes, self.action_space, self.name = attributes, action_space, name
+        self._parts: dict[str, tuple[Path, IO[bytes]]] = {}
+        self._rows: dict[str, int] = {}
+        self._dtypes: dict[str, np.dtype] = {}
+        self._closed = False
+
+    def add(self, chunk: Dataset) -> None:
+        if chunk.attributes != self.attributes or chunk.action_space != self.action_space:
+            raise DatasetError("a chunk with other attributes or another action space", field="attributes")
+        arrays = {"actions": chunk.actions, "rewards": chunk.rewards, "episode_lengths": chunk.episode_lengths,
+                  **{f"obs.{a.name}": chunk.observations[a.name] for a in self.attributes}}
+        for member, array in arrays.items():
+            array = np.ascontiguousarray(array)
+            if member not in self._parts:
+                raw = self.path.with_name(f".{self.path.name}.{member}.raw")
+                self._parts[member] = (raw, raw.open("wb"))
+                self._rows[member], self._dtypes[member] = 0, array.dtype
+            self._parts[member][1].write(array.astype(self._dtypes[member], copy=False).tobytes())
+            self._rows[member] += array.shape[0]
+
+    def close(self) -> Path:
+        if self._closed:
+            return self.path
+        if not self._parts:
+            raise DatasetError("no episodes were added", field="trajectories")
+        meta = {"format_version": 1, "name": self.name, "attributes": [a.to_json() for a in self.attributes],
+                "action_space": self.action_space.to_json()}
+        tail = {"actions": () if self.action_space.discrete else (int(self.action_space.dim or 1),)}
+        tail.update({f"obs.{a.name}": (a.dim,) for a in self.attributes})
+        try:
+            with zipfile.ZipFile(self.path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+                meta_bytes = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+                with archive.open("meta.npy", "w") as f:
+                    np.lib.format.write_array(f, meta_bytes, allow_pickle=False)
+                for member, (raw, handle) in self._parts.items():
+                    handle.close()
+                    shape = (self._rows[member], *tail.get(member, ()))
+                    header = {"descr": np.lib.format.dtype_to_descr(self._dtypes[member]),
+                              "fortran_order": False, "shape": shape}
+                    with archive.open(f"{member}.npy", "w", force_zip64=True) as f, raw.open("rb") as source:
+                        np.lib.format.write_array_header_2_0(f, header)
+                        while block := source.read(1 << 24):
+                            f.write(block)
+        finally:
+            for raw, handle in self._parts.values():
+                handle.close()
+                raw.unlink(missing_ok=True)
+            self._closed = True
+        return self.path
+
+    def __enter__(self) -> NpzWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if exc[0] is None:
+            self.close()
+        else:  # an error while writing: leave no half-written archive behind
+            for raw, handle in self._parts.values():
+                handle.close()
+                raw.unlink(missing_ok=True)
+            self._closed = True
+
+
+# -- discovery over the stream ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StreamOptions:
+    """How :func:`discover_npz` reads a dataset too big for memory."""
+
+    chunk_steps: int = 100_000
+    """Steps per chunk read (whole episodes): with the sample, what memory holds."""
+    sample_steps: int = 500_000
+    """Steps of the random episodes that the search (Algorithm 1, in memory) runs on."""
+
+    def __post_init__(self) -> None:
+        check_options(self, [("chunk_steps", self.chunk_steps >= 1, "must be >= 1"),
+                             ("sample_steps", self.sample_steps >= 100, "must be >= 100")])
+
+
+BACKOFF = 1.0
+"""Pseudo-count of the back-off of the stream's held-out check: p_k = (n_k(key, x) + a p_{k-1}) / (n_k(key) + a)."""
+
+
+def discover_npz(
+    path: str | Path,
+    config: DiscoveryConfig | None = None,
+    options: StreamOptions | None = None,
+    progress: ProgressCallback = silent,
+    mapper: TaskMapper | None = None,
+) -> CausalGraph:
+    """Algorithm 1 on an NPZ bigger than memory: search on a sample, check and measure on every step.
+
+    ::
+
+        pass 1  every chunk: value summaries (exact cells of gridded data); keep the episodes
+                of a seeded random sample of about ``sample_steps`` steps
+        search  discover(sample): Markov parents and memory units, as in memory
+        pass 2  every chunk: count tables n(pa, M_1..M_k, x) for k = 0..K of each variable,
+                apart for fit and held-out episodes (held out: episodes outside the sample)
+        pass 3  every held-out step: -log p_k(x | pa, M_1..M_k) under the fit tables with back-off,
+                summed per episode: the gain of all of a variable's units together and its
+                clustered standard error; units that fail the guard on the full data are dropped
+        result  H(X | pa) and H(X | pa, M) over all steps (eq. 2, counts), each unit's gain
+
+    Memory holds one chunk, the sample, the tables (distinct configurations, not steps) and
+    a few numbers per episode. With fewer steps than ``sample_steps`` the sample is the whole
+    dataset and the graph's units are those of :func:`model.discovery.discover` on it.
+    """
+    config = config or DiscoveryConfig()
+    options = options or StreamOptions()
+    if config.estimator != "counts":
+        raise ConfigError("only the counts estimator streams (the KDE needs all samples at once)", field="estimator")
+    chunks = NpzChunks(path, options.chunk_steps)
+    n_chunks = len(chunks.episode_ranges())
+    lengths = chunks.episode_lengths
+    if lengths.shape[0] < 2:
+        raise DatasetError("discovery needs at least two episodes (one is held out)", field="trajectories")
+    rng = np.random.default_rng([config.seed, 11])
+    in_sample = _sample_episodes(lengths, options.sample_steps, rng)
+
+    # Pass 1: cells and the sample.
+    summaries = {a.name: _ValueSummary(MAX_EXACT) for a in chunks.attributes}
+    action_summary = None if chunks.action_space.discrete else _ValueSummary(MAX_EXACT)
+    reward_summary = _ValueSummary(REWARD_MAX_DISTINCT)
+    pieces: list[Dataset] = []
+    for index, ((first, end), chunk) in enumerate(zip(chunks.episode_ranges(), chunks, strict=True)):
+        for name, summary in summaries.items():
+            summary.add(chunk.observations[name])
+        if action_summary is not None:
+            action_summary.add(chunk.actions)
+        reward_summary.add(chunk.rewards)
+        keep = np.flatnonzero(in_sample[first:end])
+        if keep.size:
+            pieces.append(chunk.subset(keep))
+        progress("reading", 0.1 * (index + 1) / n_chunks, f"pass 1: chunk {index + 1}/{n_chunks}")
+    sample = _concatenate(pieces)
+    del pieces
+
+    # The search, in memory on the sample (the fractions of its progress mapped to 0.1-0.6).
+    def sample_progress(stage: str, fraction: float, message: str) -> None:
+        progress(stage, 0.1 + 0.5 * fraction, f"sample of {sample.n_episodes} episodes: {message}")
+
+    found = discover(sample, config, sample_progress, mapper)
+    coding, coding_kind = _stream_coding(summaries, action_summary, reward_summary, sample, found, config)
+
+    # Pass 2: count tables, fit and held-out apart.
+    held_out = _held_out_episodes(in_sample, config.holdout_fraction, rng)
+    variables = [a.name for a in chunks.attributes] + [REWARD]
+    by_id = {u.id: u for u in found.memory_units}
+    markov = {v: [p for p in found.variable(v).parents if p not in by_id] for v in variables}
+    units = {v: [by_id[p] for p in found.variable(v).parents if p in by_id] for v in variables}
+    tables = {v: [(CountTable(len(markov[v]) + k), CountTable(len(markov[v]) + k)) for k in range(len(units[v]) + 1)]
+              for v in variables}
+    for index, ((first, end), chunk) in enumerate(zip(chunks.episode_ranges(), chunks, strict=True)):
+        parents, targets, latches, val = _chunk_columns(chunk, coding, found.memory_units, held_out[first:end])
+        for var in variables:
+            columns = [parents[p] for p in markov[var]] + [latches[u.id] for u in units[var]]
+            for k, (fit_table, val_table) in enumerate(tables[var]):
+                key = columns[:len(markov[var]) + k]
+                fit_table.add(targets[var][~val], [c[~val] for c in key])
+                val_table.add(targets[var][val], [c[val] for c in key])
+        progress("counting", 0.6 + 0.2 * (index + 1) / n_chunks, f"pass 2: chunk {index + 1}/{n_chunks}")
+
+    # Pass 3: the held-out check of each variable's units, clustered by episode.
+    checked = [v for v in variables if units[v]]
+    sums = {v: np.zeros(5) for v in checked}  # sum D_e, W_e, D_e^2, D_e W_e, W_e^2
+    per_unit = {v: np.zeros(len(units[v])) for v in checked}
+    if checked:
+        for index, ((first, end), chunk) in enumerate(zip(chunks.episode_ranges(), chunks, strict=True)):
+            parents, targets, latches, val = _chunk_columns(chunk, coding, found.memory_units, held_out[first:end])
+            episode, _ = chunk.step_index()
+            for var in checked:
+                columns = [c[val] for c in [parents[p] for p in markov[var]] + [latches[u.id] for u in units[var]]]
+                losses = _backoff_losses(targets[var][val], columns, [fit for fit, _ in tables[var]], len(markov[var]))
+                d_step, w_step = losses[0] - losses[-1], np.ones(losses.shape[1])
+                local = episode[val]
+                d_e = np.bincount(local, weights=d_step, minlength=end - first)
+                w_e = np.bincount(local, weights=w_step, minlength=end - first)
+                sums[var] += [d_e.sum(), w_e.sum(), (d_e * d_e).sum(), (d_e * w_e).sum(), (w_e * w_e).sum()]
+                per_unit[var] += (losses[:-1] - losses[1:]).sum(axis=1)
+            progress("checking", 0.8 + 0.15 * (index + 1) / n_chunks, f"pass 3: chunk {index + 1}/{n_chunks}")
+
+    # Result: whole-data entropies, and the units that hold on the full data.
+    checks: dict[str, Any] = {}
+    kept_units: list[MemoryUnit] = []
+    entropy: dict[str, dict[str, float]] = {}
+    for var in variables:
+        h = [fit.merge(val).entropy() for fit, val in tables[var]]
+        kept = True
+        if var in checked:
+            s_d, s_w, s_dd, s_dw, s_ww = sums[var]
+            gain = s_d / s_w if s_w else 0.0
+            stderr = float(np.sqrt(max(s_dd - 2 * gain * s_dw + gain * gain * s_ww, 0.0)) / s_w) if s_w else math.inf
+            kept = bool(s_w) and bool(gain >= max(config.min_information_gain, config.significance * stderr))
+            checks[var] = {"units": [u.id for u in units[var]], "heldout_gain": float(gain), "heldout_stderr": stderr,
+                           "heldout_steps": int(s_w), "unit_gains": (per_unit[var] / max(s_w, 1)).tolist(),
+                           "kept": kept}
+            if kept:
+                kept_units += [dataclasses.replace(u, information_gain=float(h[k] - h[k + 1]))
+                               for k, u in enumerate(units[var])]
+        entropy[var] = {"markov": float(h[0]), "final": float(h[-1] if kept else h[0])}
+    kept_ids = {u.id for u in kept_units}
+    graph_vars = [dataclasses.replace(v, parents=tuple(p for p in v.parents if p not in by_id or p in kept_ids))
+                  for v in found.variables if v.kind != "memory" or v.id in kept_ids]
+    progress("done", 1.0, f"{len(kept_units)} memory unit(s) on {int(lengths.sum())} steps")
+    return CausalGraph(
+        variables=graph_vars,
+        memory_units=[u for k in found.memory_units for u in kept_units if u.id == k.id],
+        conditional_entropy=entropy,
+        config=config.to_json(),
+        seed=config.seed,
+        dataset_sha256=chunks.sha256(),
+        diagnostics={**found.diagnostics, "stream": {
+            "n_steps": int(lengths.sum()), "n_episodes": int(lengths.shape[0]),
+            "sample_episodes": sample.n_episodes, "sample_steps": sample.n_steps,
+            "chunk_steps": options.chunk_steps, "cells": coding_kind,
+            "heldout_episodes": int(held_out.sum()), "checks": checks,
+            "sample_entropy": found.conditional_entropy}},
+    )
+
+
+def _sample_episodes(lengths: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:
+    """``(L,)`` bool: a seeded random set of episodes with about ``budget`` steps (all when fewer)."""
+    chosen = np.zeros(lengths.shape[0], dtype=bool)
+    if int(lengths.sum()) <= budget:
+        chosen[:] = True
+        return chosen
+    order = rng.permutation(lengths.shape[0])
+    n = int(np.searchsorted(np.cumsum(lengths[order]), budget)) + 1
+    chosen[order[:max(n, 2)]] = True
+    return chosen
+
+
+def _held_out_episodes(in_sample: np.ndarray, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """``(L,)`` bool: the episodes of the full-data check, outside the sample when there are enough."""
+    n_val = min(max(1, int(round(fraction * in_sample.shape[0]))), in_sample.shape[0] - 1)
+    pool = np.flatnonzero(~in_sample)
+    if pool.shape[0] < n_val:  # the sample is (nearly) everything: hold out among all episodes
+        pool = np.arange(in_sample.shape[0])
+    held_out = np.zeros(in_sample.shape[0], dtype=bool)
+    held_out[rng.choice(pool, size=n_val, replace=False)] = True
+    return held_out
+
+
+def _concatenate(pieces: list[Dataset]) -> Dataset:
+    first = pieces[0]
+    return Dataset(first.name, first.attributes, first.action_space,
+                   {a.name: np.concatenate([p.observations[a.name] for p in pieces]) for a in first.attributes},
+                   np.concatenate([p.actions for p in pieces]), np.concatenate([p.rewards for p in pieces]),
+                   np.concatenate([p.episode_lengths for p in pieces]))
+
+
+def _stream_coding(summaries: dict[str, _ValueSummary], action: _ValueSummary | None, reward: _ValueSummary,
+                   sample: Dataset, found: CausalGraph, config: DiscoveryConfig) -> tuple[StreamCoding, str]:
+    """Exact cells from the full-data summaries when the data is gridded (or ``bins`` is fixed);
+    otherwise the cells discovery derived from the sample."""
+    try:
+        discretizers = {name: s.discretizer(config.bins, name) for name, s in summaries.items()}
+        if action is not None:
+            discretizers[ACTION] = action.discretizer(config.bins, ACTION)
+        kind = "all data"
+    except ConfigError:
+        discretizers = {a.name: Discretizer.fit(sample.observations[a.name], config.bins) for a in sample.attributes}
+        if action is not None:
+            discretizers[ACTION] = Discretizer.fit(sample.actions, config.bins)
+        kind = "sample"
+    values = reward.distinct[0]
+    if values is not None:
+        return StreamCoding(discretizers, values, None), kind
+    lo, hi = float(reward.lo[0]), float(reward.hi[0])  # type: ignore[index]
+    return StreamCoding(discretizers, None, Discretizer.fit(np.array([lo, hi]), config.reward_bins)), kind
+
+
+def _chunk_columns(
+    chunk: Dataset, coding: StreamCoding, units: list[MemoryUnit], held_out: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+    """Codes at t, targets, ``(N,)`` latch values M_t of every unit, and the held-out mask of a chunk's steps."""
+    parents, targets = coding.columns(chunk)
+    rows = chunk.current_obs_rows()
+    latches = {u.id: latch_trace(u.inside(chunk.observations[u.attribute]), chunk.obs_offsets)[rows].astype(np.int64)
+               for u in units}
+    episode, _ = chunk.step_index()
+    return parents, targets, latches, held_out[episode]
+
+
+def _lookup(table: CountTable, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(n(key, x), n(key))`` from ``table`` for each ``(S, m + 1)`` row (0 where unseen)."""
+    def counts_of(keys: np.ndarray, counts: np.ndarray, query: np.ndarray) -> np.ndarray:
+        if keys.shape[0] == 0:
+            return np.zeros(query.shape[0])
+        if keys.shape[1] == 0:  # no parents: one configuration
+            return np.full(query.shape[0], counts.sum())
+        _, inverse = np.unique(np.concatenate([keys, query]), axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        by_id = np.bincount(inverse[:keys.shape[0]], weights=counts, minlength=int(inverse.max()) + 1)
+        return by_id[inverse[keys.shape[0]:]]
+
+    joint = counts_of(table.keys, table.counts.astype(np.float64), rows)
+    parent = counts_of(table.keys[:, :-1], table.counts.astype(np.float64), rows[:, :-1])
+    return joint, parent
+
+
+def _backoff_losses(x: np.ndarray, columns: list[np.ndarray], fit_tables: list[CountTable],
+                    n_markov: int) -> np.ndarray:
+    """``(K + 1, S)`` -log p_k(x | pa, M_1..M_k) on held-out steps, k = 0..K, each p_k backing off to p_{k-1}
+    (and p_0 to the marginal of x): p_k = (n_k(key, x) + a p_{k-1}) / (n_k(key) + a), a = :data:`BACKOFF`."""
+    s = x.shape[0]
+    marginal_table = fit_tables[0]
+    values, inverse = np.unique(marginal_table.keys[:, -1], return_inverse=True)
+    n_x = np.bincount(inverse.reshape(-1), weights=marginal_table.counts.astype(np.float64), minlength=values.shape[0])
+    position = np.clip(np.searchsorted(values, x), 0, max(values.shape[0] - 1, 0))
+    seen = values.shape[0] > 0
+    count_x = np.where(seen & (values[position] == x) if seen else np.zeros(s, dtype=bool),
+                       n_x[position] if seen else 0.0, 0.0)
+    p = (count_x + 1.0) / (n_x.sum() + values.shape[0] + 1.0)  # add-one marginal, room for an unseen value
+    losses = np.empty((len(fit_tables), s))
+    for k, table in enumerate(fit_tables):
+        rows = np.stack([*columns[:n_markov + k], x], axis=1) if s else np.zeros((0, n_markov + k + 1), np.int64)
+        joint, parent = _lookup(table, rows.astype(np.int64))
+        p = (joint + BACKOFF * p) / (parent + BACKOFF)
+        losses[k] = -np.log(p)
+    return losses

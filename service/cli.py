@@ -112,15 +112,30 @@ def cmd_discover(args: argparse.Namespace) -> int:
     from model.discovery import DiscoveryConfig, describe, discover
 
     config = _config_from_args(DiscoveryConfig, args)
-    dataset = load_dataset(args.dataset)
-    bar = ProgressBar()
-    try:
-        graph = discover(dataset, config, bar)
-    finally:
-        bar.close()
+    if args.stream:
+        from model.streaming import StreamOptions, discover_npz
+
+        if not str(args.dataset).endswith(".npz"):
+            raise LatchgraphError("--stream reads an .npz dataset (write one with Dataset.to_npz_bytes or NpzWriter)")
+        bar = ProgressBar()
+        try:
+            graph = discover_npz(args.dataset, config, _config_from_args(StreamOptions, args), bar)
+        finally:
+            bar.close()
+        stream = graph.diagnostics["stream"]
+        summary = (f"dataset {args.dataset}: {stream['n_episodes']} episodes, {stream['n_steps']} steps "
+                   f"(searched on a sample of {stream['sample_episodes']} episodes, {stream['sample_steps']} steps)")
+    else:
+        dataset = load_dataset(args.dataset)
+        bar = ProgressBar()
+        try:
+            graph = discover(dataset, config, bar)
+        finally:
+            bar.close()
+        summary = f"dataset {dataset.name}: {dataset.n_episodes} episodes, {dataset.n_steps} steps"
     out = Path(args.out)
     graph.save(out)
-    print(f"dataset {dataset.name}: {dataset.n_episodes} episodes, {dataset.n_steps} steps")
+    print(summary)
     print(describe(graph))
     print(f"graph written to {out}")
     return 0
@@ -192,6 +207,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from model.discovery import DiscoveryConfig
+    from model.streaming import StreamOptions
 
     parser = argparse.ArgumentParser(prog="latchgraph", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -199,7 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("discover", help="find memory units in a dataset (.json or .npz)")
     p.add_argument("dataset")
     p.add_argument("--out", default="graph.json", help="where to write the causal graph (default: graph.json)")
+    p.add_argument("--stream", action="store_true",
+                   help="read the .npz in chunks (datasets bigger than memory): search on a sample, check on all")
     _add_config_flags(p, DiscoveryConfig)
+    _add_config_flags(p, StreamOptions)
     p.set_defaults(func=cmd_discover)
 
     p = sub.add_parser("graph", help="print a causal graph as JSON, DOT or SVG")

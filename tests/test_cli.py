@@ -67,3 +67,18 @@ def test_bad_option_value_is_exit_2(tmp_path: Path) -> None:
     latchgraph("example", "painting", "--episodes", "10", "--out", str(data), cwd=tmp_path)
     run = latchgraph("discover", str(data), "--holdout-fraction", "1.5", cwd=tmp_path)
     assert run.returncode == 2 and "holdout_fraction" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_discover_stream_reads_in_chunks(tmp_path: Path) -> None:
+    data = tmp_path / "paint.npz"
+    assert latchgraph("example", "painting", "--episodes", "400", "--seed", "1", "--out", str(data),
+                      cwd=tmp_path).returncode == 0
+    out = tmp_path / "g.json"
+    run = latchgraph("discover", str(data), "--stream", "--chunk-steps", "5000", "--sample-steps", "20000",
+                     "--out", str(out), cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "searched on a sample of" in run.stdout and "M0: tool in Ball([1, 3, 2]" in run.stdout
+    stream = json.loads(out.read_text())["diagnostics"]["stream"]
+    assert stream["chunk_steps"] == 5000 and stream["sample_steps"] < stream["n_steps"]
+    bad = latchgraph("discover", str(tmp_path / "x.json"), "--stream", cwd=tmp_path)
+    assert bad.returncode != 0 and "--stream reads an .npz" in bad.stderr

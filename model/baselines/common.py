@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from model.data import AttributeSpec, Dataset
-from model.errors import ConfigError, ModelError
+from model.errors import ModelError, check_options
 from model.metrics import RecallPrecision, recall_precision
 from model.planning import StepPrediction, WorldModel
 from model.progress import ProgressCallback, silent
@@ -83,9 +83,7 @@ class TrainConfig:
             ("min_scale", self.min_scale > 0),
             ("grad_clip", self.grad_clip > 0),
         ]
-        for name, ok in checks:
-            if not ok:
-                raise ConfigError(f"invalid value {getattr(self, name)!r}", field=name)
+        check_options(self, checks)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)

@@ -4,7 +4,7 @@ The paper planned with the baselines "in a Monte Carlo tree search where the gro
 optimal path was always provided intentionally within the set of sampled paths".
 :class:`GuidedCEMPolicy` is :class:`model.planning.CEMPolicy` whose candidate sequences,
 at every CEM iteration of every decision, also hold the sequences a :class:`Guide`
-proposes for the current observation. The model still has to *prefer* them: a
+proposes for the current observation (its ``extra_candidates`` hook). The model still has to *prefer* them: a
 model that predicts no reward on the optimal path gains nothing from the help.
 
 :class:`BatchCEM` is the same algorithm for ``B`` episodes run in lockstep: one model
@@ -62,45 +62,23 @@ class GuidedCEMPolicy(CEMPolicy):
         self.chose_guide = 0
         """Decisions whose executed sequence was one of the guide's proposals (this episode and earlier)."""
         self.decisions = 0
+        self._proposals: list[np.ndarray] = []
 
     def reset(self) -> None:
         super().reset()
         self.guide.reset()
 
+    def extra_candidates(self, observation: dict[str, np.ndarray]) -> list[np.ndarray]:
+        self._proposals = [fit_horizon(s, self.config.horizon) for s in self.guide.propose(observation)]
+        return self._proposals
+
     def act(self, observation: dict[str, np.ndarray]) -> int:
-        # The loop of CEMPolicy.act, plus the proposals; kept in step with it (see model/planning.py).
-        cfg, model = self.config, self.model
-        if self._state is None or self._last_action is None:
-            self._state = model.reset(observation)
-        else:
-            nxt = {k: np.asarray(v, dtype=np.float64).reshape(1, -1) for k, v in observation.items()}
-            self._state = model.advance(self._state, np.array([self._last_action]), nxt)
-        proposals = [fit_horizon(s, cfg.horizon) for s in self.guide.propose(observation)]
-        n_act = model.n_actions
-        probs = np.full((cfg.horizon, n_act), 1.0 / n_act)
-        best_seq, best_ret = None, -np.inf
-        for _ in range(cfg.iterations):
-            seqs = np.stack([self.rng.choice(n_act, size=cfg.samples, p=p) for p in probs], axis=1)
-            if self._plan is not None:
-                seqs[0] = np.concatenate([self._plan[1:], self._plan[-1:]])
-            if best_seq is not None:
-                seqs[1 % cfg.samples] = best_seq
-            for j, proposal in enumerate(proposals[: max(0, cfg.samples - 2)]):
-                seqs[2 + j] = proposal
-            returns = imagined_returns(model, model.tile(self._state, cfg.samples), seqs, cfg.discount,
-                                       cfg.terminal_on_reward)
-            order = np.argsort(-returns, kind="stable")
-            if returns[order[0]] > best_ret:
-                best_ret, best_seq = float(returns[order[0]]), seqs[order[0]].copy()
-            elite = seqs[order[: cfg.elites]]
-            counts = np.stack([np.bincount(elite[:, t], minlength=n_act) for t in range(cfg.horizon)])
-            probs = (1 - cfg.smoothing) * counts / cfg.elites + cfg.smoothing / n_act
-        assert best_seq is not None
+        action = super().act(observation)
+        executed = self._plan
+        assert executed is not None
         self.decisions += 1
-        self.chose_guide += int(any(np.array_equal(best_seq, p) for p in proposals))
-        self._plan = best_seq
-        self._last_action = int(best_seq[0])
-        return self._last_action
+        self.chose_guide += int(any(np.array_equal(executed, p) for p in self._proposals))
+        return action
 
 
 class BatchCEM:

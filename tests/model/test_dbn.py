@@ -140,6 +140,20 @@ def test_predict_rejects_malformed_episodes(fitted: DBNModel) -> None:
         fitted.predict([{"observations": {}, "actions": [0]}])
 
 
+def test_reset_batch_starts_each_rollout_at_its_own_observation(fitted: DBNModel, painting) -> None:
+    _, _, test = painting
+    firsts = [test.episode(i).observations for i in range(3)]
+    batch = fitted.reset_batch({a: np.stack([f[a][0] for f in firsts]) for a in fitted._obs_names()})
+    singles = [fitted.reset({a: f[a][0] for a in fitted._obs_names()}) for f in firsts]
+    for name in fitted._obs_names():
+        assert np.array_equal(batch.observations[name], np.concatenate([s.observations[name] for s in singles]))
+    assert batch.memory.shape == (3, len(fitted.memory_units)) and not batch.memory.any()
+    actions = np.array([0, 1, 2])
+    together = fitted.predict_step(batch, actions).reward_probs
+    apart = np.concatenate([fitted.predict_step(s, actions[i:i + 1]).reward_probs for i, s in enumerate(singles)])
+    assert np.allclose(together, apart)
+
+
 def test_imagine_is_seeded(fitted: DBNModel) -> None:
     start = {"tool": np.array([2.0, 2.0, 2.0])}
     a = fitted.imagine(start, [0, 2, 4, 1], n_samples=4, seed=5)

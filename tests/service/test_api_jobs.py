@@ -103,6 +103,30 @@ def test_cancel_and_conflicts(client, painting_grid, slow_config, wait_state):
     assert err.value.status == 404
 
 
+def test_video_of_an_unfinished_rollout_is_a_conflict(client, slow_config, fast_config, wait_state):
+    data = client.wait_job(client.simulate("painting", episodes=8, layout=0, seed=3)["id"], timeout=300)
+    assert data["state"] == "succeeded", data
+    dataset_id = data["result"]["dataset_id"]
+    fitted = client.wait_job(client.submit_job(dataset_id, fast_config)["id"], timeout=300)
+    assert fitted["state"] == "succeeded", fitted
+    busy = client.submit_job(dataset_id, slow_config)  # the one worker is busy: the rollout waits
+    wait_state(client, busy["id"], ("running",))
+    rollout = client.rollout(fitted["result"]["model_id"], "painting", episodes=1, render=True)
+    assert client.get_job(rollout["id"])["state"] == "queued"
+    with pytest.raises(ClientError) as err:
+        client.get_video(rollout["id"])
+    assert err.value.status == 409 and "queued" in err.value.problem["detail"]
+    with pytest.raises(ClientError) as err:
+        client.get_video(busy["id"])  # a discover job has no video
+    assert err.value.status == 404
+    client.cancel_job(rollout["id"])
+    client.cancel_job(busy["id"])
+    wait_state(client, busy["id"], ("cancelled",), timeout=60)
+    with pytest.raises(ClientError) as err:
+        client.get_video(rollout["id"])  # cancelled: never rendered
+    assert err.value.status == 404 and "cancelled" in err.value.problem["detail"]
+
+
 def _worker_pid(data_dir, job_id: str) -> int:
     with sqlite3.connect(data_dir / "latchgraph.db") as db:
         return db.execute("SELECT worker_pid FROM jobs WHERE id=?", (job_id,)).fetchone()[0]
