@@ -495,7 +495,7 @@ def discover_npz(
     if lengths.shape[0] < 2:
         raise DatasetError("discovery needs at least two episodes (one is held out)", field="trajectories")
     rng = np.random.default_rng([config.seed, 11])
-    in_sample = _sample_episodes(lengths, options.sample_steps, rng)
+    in_sample = _sample_episodes(lengths, options.sample_steps, rng)  # = sample_of(lengths, config, options)
 
     # Pass 1: cells and the sample.
     summaries = {a.name: _ValueSummary(MAX_EXACT) for a in chunks.attributes}
@@ -596,6 +596,21 @@ def discover_npz(
             "heldout_episodes": int(held_out.sum()), "checks": checks,
             "sample_entropy": found.conditional_entropy}},
     )
+
+
+def sample_of(lengths: np.ndarray, config: DiscoveryConfig, options: StreamOptions) -> np.ndarray:
+    """``(L,)`` bool: the episodes :func:`discover_npz` searches on, for episode lengths ``lengths``."""
+    return _sample_episodes(lengths, options.sample_steps, np.random.default_rng([config.seed, 11]))
+
+
+def read_episodes(path: str | Path, episodes: np.ndarray, chunk_steps: int = 100_000) -> Dataset:
+    """The episodes marked in the ``(L,)`` bool ``episodes`` of the NPZ at ``path``, read in chunks."""
+    chunks = NpzChunks(path, chunk_steps)
+    if episodes.shape != chunks.episode_lengths.shape or not episodes.any():
+        raise DatasetError("expected a non-empty mask with one entry per episode", field="episodes")
+    pieces = [chunk.subset(np.flatnonzero(episodes[first:end]))
+              for (first, end), chunk in zip(chunks.episode_ranges(), chunks, strict=True) if episodes[first:end].any()]
+    return _concatenate(pieces)
 
 
 def _sample_episodes(lengths: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:

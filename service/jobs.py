@@ -302,10 +302,13 @@ def _discover(storage: Storage, job: JobRecord, progress: JobProgress) -> Outcom
     record = storage.get_dataset(job.owner, job.dataset_id or "")
     if record is None:
         raise StorageError(f"dataset {job.dataset_id} was deleted before the job started")
-    progress("loading", 0.0, f"reading dataset {record.id}")
-    dataset = storage.load_dataset(record)
     discovery_config, fit_config = build_configs(job.params.get("config", {}))
-    graph = discover(dataset, discovery_config, progress.span(0.02, 0.5), mapper=current_mapper(dataset))
+    if job.params.get("stream"):
+        graph, dataset = _discover_stream(storage, record, discovery_config, progress)
+    else:
+        progress("loading", 0.0, f"reading dataset {record.id}")
+        dataset = storage.load_dataset(record)
+        graph = discover(dataset, discovery_config, progress.span(0.02, 0.5), mapper=current_mapper(dataset))
     progress.check()
     model = fit_dbn(dataset, graph, fit_config, progress.span(0.5, 0.93))
     progress("evaluating", 0.94, "scoring the model on its held-out episodes")
@@ -321,7 +324,7 @@ def _discover(storage: Storage, job: JobRecord, progress: JobProgress) -> Outcom
         "memory_units": [u.to_json() for u in graph.memory_units],
         "variables": [v.to_json() for v in graph.variables],
         "conditional_entropy": graph.conditional_entropy,
-        "dataset_sha256": dataset.sha256,
+        "dataset_sha256": record.sha256,
         "attributes": [a.to_json() for a in dataset.attributes],
         "action_space": dataset.action_space.to_json(),
     }
@@ -329,6 +332,23 @@ def _discover(storage: Storage, job: JobRecord, progress: JobProgress) -> Outcom
                                config=job.params.get("config", {}), metrics=metrics, summary=summary,
                                manifest=manifest, created_at=now())
     return Outcome(result={"model_id": model_id}, model=record_model, cleanup=[storage.model_dir(model_id)])
+
+
+def _discover_stream(storage: Storage, record: Any, config: Any, progress: JobProgress) -> tuple[Any, Any]:
+    """Discovery over the stored file in chunks; returns the graph and the sample the DBN is fitted on."""
+    from model.streaming import NpzChunks, StreamOptions, discover_npz, read_episodes, sample_of
+    from service.ray_mapper import current_mapper
+
+    path = storage.dataset_path(record.id)
+    options = StreamOptions()
+    progress("loading", 0.0, f"dataset {record.id}: {record.n_steps} steps, read in chunks of {options.chunk_steps}")
+    mapper = current_mapper()
+    graph = discover_npz(path, config, options, progress.span(0.02, 0.45), mapper=mapper)
+    if graph.dataset_sha256 != record.sha256:
+        raise StorageError(f"dataset file of {record.id} does not match its recorded content hash")
+    progress("loading", 0.46, "reading the sample of episodes the DBN is fitted on")
+    sample = read_episodes(path, sample_of(NpzChunks(path).episode_lengths, config, options), options.chunk_steps)
+    return graph, sample
 
 
 def _metrics(model: Any, dataset: Any, fit_config: Any) -> dict[str, Any]:

@@ -82,6 +82,9 @@ class Settings(BaseSettings):
     """Bearer keys; empty means no auth, and then the server binds to loopback addresses only."""
     busy_timeout_s: float = Field(default=30.0, gt=0)
     """How long a SQLite statement waits for a lock held by another process."""
+    stream_min_steps: int = Field(default=2_000_000, ge=1)
+    """Discover jobs on datasets of at least this many steps read the stored file in chunks
+    (``model.streaming.discover_npz``: search and DBN fit on a sample, checks and entropies on every step)."""
     model_cache_size: int = Field(default=4, ge=1)
     """Fitted models kept loaded in the web process for /predict."""
 

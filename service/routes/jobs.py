@@ -13,7 +13,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from service.configs import build_configs
-from service.deps import ExecutorDep, OwnerDep, StorageDep, found, require_json
+from service.deps import ExecutorDep, OwnerDep, SettingsDep, StorageDep, found, require_json
 from service.errors import Conflict
 from service.jobs import JobExecutor
 from service.problems import problems
@@ -51,12 +51,17 @@ def submit(storage: Storage, executor: JobExecutor, owner: str, kind: str, param
 @router.post("", status_code=202, response_model=JobPublic, dependencies=[Depends(require_json)],
              responses={202: {"headers": LOCATION}, **problems(400, 404, 409, 413, 415, 422)})
 def create_job(body: JobCreate, response: Response, storage: StorageDep, executor: ExecutorDep, owner: OwnerDep,
-               idempotency_key: IdempotencyKey = None) -> JobPublic:
-    """Queue discovery + DBN fitting on a stored dataset; the job's result is ``{model_id}``."""
-    found(storage.get_dataset(owner, body.dataset_id), "dataset", body.dataset_id)
+               settings: SettingsDep, idempotency_key: IdempotencyKey = None) -> JobPublic:
+    """Queue discovery + DBN fitting on a stored dataset; the job's result is ``{model_id}``.
+
+    Datasets of at least ``LATCHGRAPH_STREAM_MIN_STEPS`` steps are read in chunks: the search
+    and the fit run on a random sample of episodes, the checks and entropies on every step.
+    """
+    dataset = found(storage.get_dataset(owner, body.dataset_id), "dataset", body.dataset_id)
     config = body.config.model_dump(mode="json")
     build_configs(config)  # range checks of the model's dataclasses: 422 now rather than a failed job later
-    return submit(storage, executor, owner, "discover", {"dataset_id": body.dataset_id, "config": config},
+    params = {"dataset_id": body.dataset_id, "config": config, "stream": dataset.n_steps >= settings.stream_min_steps}
+    return submit(storage, executor, owner, "discover", params,
                   response=response, dataset_id=body.dataset_id, idempotency_key=idempotency_key)
 
 

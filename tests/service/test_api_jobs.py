@@ -127,6 +127,27 @@ def test_video_of_an_unfinished_rollout_is_a_conflict(client, slow_config, fast_
     assert err.value.status == 404 and "cancelled" in err.value.problem["detail"]
 
 
+def test_a_big_dataset_is_discovered_from_its_file_in_chunks(start_server, tmp_path, painting_grid, fast_config):
+    """Above LATCHGRAPH_STREAM_MIN_STEPS the job streams the stored file (set low here to see it)."""
+    server = start_server(tmp_path / "streamed", stream_min_steps=str(painting_grid.n_steps))
+    with server.client() as client:
+        dataset = client.upload_dataset(painting_grid)
+        job = client.wait_job(client.submit_job(dataset["id"], fast_config)["id"], timeout=300)
+        assert job["state"] == "succeeded", job
+        graph = client.get_graph(job["result"]["model_id"])
+        stream = graph["diagnostics"]["stream"]
+        assert stream["n_steps"] == painting_grid.n_steps and stream["checks"]["reward"]["kept"]
+        assert [u["attribute"] for u in graph["memory_units"]] == ["tool"]
+        assert graph["dataset_sha256"] == dataset["sha256"]
+        model = client.get_model(job["result"]["model_id"])
+        assert model["metrics"]["reward"]["1.0"]["recall"] >= 0.9
+    small = start_server(tmp_path / "in-memory", stream_min_steps=str(painting_grid.n_steps + 1))
+    with small.client() as client:
+        dataset = client.upload_dataset(painting_grid)
+        job = client.wait_job(client.submit_job(dataset["id"], fast_config)["id"], timeout=300)
+        assert "stream" not in client.get_graph(job["result"]["model_id"])["diagnostics"]
+
+
 def _worker_pid(data_dir, job_id: str) -> int:
     with sqlite3.connect(data_dir / "latchgraph.db") as db:
         return db.execute("SELECT worker_pid FROM jobs WHERE id=?", (job_id,)).fetchone()[0]
