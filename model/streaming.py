@@ -168,12 +168,20 @@ class NpzChunks:
                         observations[spec.name] = rows[:, None] if rows.ndim == 1 else rows
                     actions = streams["actions"].read(steps)
                     if self.action_space.discrete:
+                        if actions.dtype.kind == "f" and (not np.all(np.isfinite(actions))
+                                                          or np.any(actions != np.round(actions))):
+                            raise DatasetError("discrete actions must be integers", field="actions")
                         actions = actions.astype(np.int64)
                     else:
                         actions = actions.astype(np.float64)
                         actions = actions[:, None] if actions.ndim == 1 else actions
-                    yield Dataset(self.name, self.attributes, self.action_space, observations, actions,
-                                  streams["rewards"].read(steps).astype(np.float64), lengths.copy())
+                    try:
+                        chunk = Dataset(self.name, self.attributes, self.action_space, observations, actions,
+                                        streams["rewards"].read(steps).astype(np.float64), lengths.copy())
+                    except DatasetError as exc:  # name the episode of the whole file, not of the chunk
+                        episode = None if exc.episode is None else first + exc.episode
+                        raise DatasetError(exc.reason, episode=episode, field=exc.field) from None
+                    yield chunk
             finally:
                 for stream in streams.values():
                     stream.close()

@@ -32,7 +32,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, BinaryIO, Literal
 
 from service.errors import StorageError
 
@@ -115,6 +115,14 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def atomic_write(path: Path, payload: bytes) -> str:
@@ -306,21 +314,64 @@ class Storage:
             attributes=[a.to_json() for a in dataset.attributes], action_space=dataset.action_space.to_json(),
             file_sha256=file_sha, size_bytes=len(payload), source=source, created_at=now(),
         )
+        return self._insert_dataset(record, path)
+
+    def _insert_dataset(self, record: DatasetRecord, path: Path) -> tuple[DatasetRecord, bool]:
         try:
             with self._tx() as conn:
                 conn.execute(
                     "INSERT INTO datasets VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
-                    (record.id, owner, record.name, record.sha256, record.n_episodes, record.n_steps,
-                     json.dumps(record.attributes), json.dumps(record.action_space), file_sha, len(payload),
-                     source, record.created_at),
+                    (record.id, record.owner, record.name, record.sha256, record.n_episodes, record.n_steps,
+                     json.dumps(record.attributes), json.dumps(record.action_space), record.file_sha256,
+                     record.size_bytes, record.source, record.created_at),
                 )
         except sqlite3.IntegrityError:  # the same content arrived concurrently
             path.unlink(missing_ok=True)
-            existing = self.find_dataset_by_sha(owner, dataset.sha256)
+            existing = self.find_dataset_by_sha(record.owner, record.sha256)
             if existing is None:
                 raise
             return existing, False
         return record, True
+
+    def add_dataset_file(self, owner: str, source: BinaryIO, name: str | None = None,
+                         source_kind: str = "upload") -> tuple[DatasetRecord, bool]:
+        """Store the dataset NPZ read from ``source`` without holding it: copied to staging, read in
+        chunks (each validated as a :class:`model.data.Dataset`), rewritten in the canonical format,
+        hashed member by member. Returns ``(record, created)`` as :meth:`add_dataset` does."""
+        from model.streaming import NpzChunks, NpzWriter
+
+        staged = self.staging_dir()
+        try:
+            raw = staged / "upload.npz"
+            with open(raw, "wb") as fh:
+                shutil.copyfileobj(source, fh, 1 << 20)
+            chunks = NpzChunks(raw)
+            canonical = staged / "canonical.npz"
+            with NpzWriter(canonical, chunks.attributes, chunks.action_space, name or chunks.name) as writer:
+                for chunk in chunks:  # building each chunk's Dataset validates it
+                    writer.add(chunk)
+            stored = NpzChunks(canonical)
+            sha256 = stored.sha256()
+            existing = self.find_dataset_by_sha(owner, sha256)
+            if existing is not None:
+                return existing, False
+            dataset_id = new_id("ds")
+            path = self.dataset_path(dataset_id)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            file_sha = _file_sha256(canonical)
+            size = canonical.stat().st_size
+            os.replace(canonical, path)
+            _fsync_dir(path.parent)
+        finally:
+            shutil.rmtree(staged, ignore_errors=True)
+        lengths = stored.episode_lengths
+        record = DatasetRecord(
+            id=dataset_id, owner=owner, name=name or stored.name, sha256=sha256,
+            n_episodes=int(lengths.shape[0]), n_steps=int(lengths.sum()),
+            attributes=[a.to_json() for a in stored.attributes], action_space=stored.action_space.to_json(),
+            file_sha256=file_sha, size_bytes=size, source=source_kind, created_at=now(),
+        )
+        return self._insert_dataset(record, path)
 
     def find_dataset_by_sha(self, owner: str, sha256: str) -> DatasetRecord | None:
         row = self._conn().execute("SELECT * FROM datasets WHERE owner=? AND sha256=?", (owner, sha256)).fetchone()

@@ -6,6 +6,7 @@ import json
 import zipfile
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
@@ -13,7 +14,7 @@ from starlette.datastructures import UploadFile
 from starlette.formparsers import MultiPartException
 
 from model.data import Dataset
-from service.deps import OwnerDep, StorageDep, found
+from service.deps import OwnerDep, SettingsDep, StorageDep, found
 from service.errors import BadRequest, Conflict, InvalidContent, UnsupportedMediaType
 from service.problems import problems
 from service.schemas import DatasetList, DatasetPublic, DatasetUpload
@@ -66,13 +67,28 @@ def _path(loc: list[Any]) -> str:
     return out or "body"
 
 
-def _parse_npz(upload: UploadFile, name: str | None) -> Dataset:
+def _parse_npz(upload: UploadFile, name: str | None, stream_min_steps: int) -> Dataset | int:
+    """The uploaded dataset, or its number of steps when it is big enough to be stored in chunks."""
     upload.file.seek(0)
     if not zipfile.is_zipfile(upload.file):  # a readable multipart body whose file is not an NPZ: bad content
         raise InvalidContent(f"{upload.filename or 'the file'} is not an .npz (zip) archive",
                              errors=[{"field": "file", "episode": None, "reason": "not an .npz archive"}])
     upload.file.seek(0)
+    steps = _npz_steps(upload)
+    if steps is not None and steps >= stream_min_steps:
+        return steps
+    upload.file.seek(0)
     return Dataset.from_npz(upload.file, name=name)  # type: ignore[arg-type]
+
+
+def _npz_steps(upload: UploadFile) -> int | None:
+    """Sum of the archive's ``episode_lengths`` (read alone), None when it cannot be read that way."""
+    try:
+        with zipfile.ZipFile(upload.file) as archive, archive.open("episode_lengths.npy") as member:
+            lengths = np.lib.format.read_array(member, allow_pickle=False)
+        return int(lengths.sum()) if lengths.dtype.kind in "iu" else None
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile):
+        return None  # the in-memory reader gives the precise error
 
 
 @router.post(
@@ -81,8 +97,13 @@ def _parse_npz(upload: UploadFile, name: str | None) -> Dataset:
                201: {"headers": {"Location": {"schema": {"type": "string"}, "description": "/v1/datasets/{id}"}}},
                **problems(400, 413, 415, 422)},
 )
-async def create_dataset(request: Request, response: Response, storage: StorageDep, owner: OwnerDep) -> DatasetPublic:
-    """Store a dataset after validating it; the same content again returns the stored one (200)."""
+async def create_dataset(request: Request, response: Response, storage: StorageDep, owner: OwnerDep,
+                         settings: SettingsDep) -> DatasetPublic:
+    """Store a dataset after validating it; the same content again returns the stored one (200).
+
+    An NPZ of at least ``LATCHGRAPH_STREAM_MIN_STEPS`` steps is validated and stored chunk by
+    chunk (it needs the ``meta`` member that ``Dataset.to_npz_bytes`` writes).
+    """
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type == "application/json":
         payload = await request.body()
@@ -105,7 +126,16 @@ async def create_dataset(request: Request, response: Response, storage: StorageD
             if name is not None and (not isinstance(name, str) or not name):
                 raise InvalidContent("the 'name' part must be a non-empty text field",
                                      errors=[{"field": "name", "episode": None, "reason": "must be non-empty text"}])
-            dataset = await run_in_threadpool(_parse_npz, upload, name)
+            parsed = await run_in_threadpool(_parse_npz, upload, name, settings.stream_min_steps)
+            if isinstance(parsed, Dataset):
+                dataset = parsed
+            else:  # big: validated, hashed and stored chunk by chunk, never whole in memory
+                upload.file.seek(0)
+                record, created = await run_in_threadpool(storage.add_dataset_file, owner, upload.file, name,
+                                                          "upload")
+                response.status_code = 201 if created else 200
+                response.headers["Location"] = f"/v1/datasets/{record.id}"
+                return DatasetPublic.of(record)
         finally:
             await form.close()
     else:

@@ -223,7 +223,7 @@ def test_a_unit_that_fails_on_the_full_data_is_dropped(tmp_path, monkeypatch, pa
 
 def test_backoff_losses_by_hand():
     # Fit data: parent y in {0, 1}, x in {0, 1}; one memory bit m.
-    y = np.array([0, 0, 0, 1, 1]); m = np.array([0, 1, 1, 0, 0]); x = np.array([0, 1, 1, 0, 1])
+    y, m, x = np.array([0, 0, 0, 1, 1]), np.array([0, 1, 1, 0, 0]), np.array([0, 1, 1, 0, 1])
     tables = [CountTable(1), CountTable(2)]
     tables[0].add(x, [y])
     tables[1].add(x, [y, m])

@@ -3,6 +3,7 @@ idempotency, cancellation, conflicts, and recovery after the server is killed mi
 
 from __future__ import annotations
 
+import io
 import os
 import sqlite3
 import time
@@ -131,7 +132,24 @@ def test_a_big_dataset_is_discovered_from_its_file_in_chunks(start_server, tmp_p
     """Above LATCHGRAPH_STREAM_MIN_STEPS the job streams the stored file (set low here to see it)."""
     server = start_server(tmp_path / "streamed", stream_min_steps=str(painting_grid.n_steps))
     with server.client() as client:
-        dataset = client.upload_dataset(painting_grid)
+        dataset = client.upload_dataset(painting_grid, name="big")  # stored chunk by chunk
+        assert (dataset["sha256"], dataset["n_steps"], dataset["name"]) == (painting_grid.sha256,
+                                                                           painting_grid.n_steps, "big")
+        assert client.upload_dataset(painting_grid)["id"] == dataset["id"]  # the same content: the same record
+        with np.load(io.BytesIO(painting_grid.to_npz_bytes())) as archive:
+            members = {k: archive[k] for k in archive.files}
+        members["obs.tool"][-3] = np.nan  # in the last episode
+        buffer = io.BytesIO()
+        np.savez(buffer, **members)
+        refused = httpx.post(server.url + "/v1/datasets", files={"file": ("bad.npz", buffer.getvalue())})
+        assert refused.status_code == 422, refused.text
+        assert f"episode {painting_grid.n_episodes - 1}" in refused.json()["detail"]
+        del members["meta"]
+        buffer = io.BytesIO()
+        np.savez(buffer, **members)
+        refused = httpx.post(server.url + "/v1/datasets", files={"file": ("no-meta.npz", buffer.getvalue())})
+        assert refused.status_code == 422 and "meta" in refused.json()["detail"]
+        assert client.list_datasets()["total"] == 1 and not list((server.data_dir / "tmp").glob("*"))
         job = client.wait_job(client.submit_job(dataset["id"], fast_config)["id"], timeout=300)
         assert job["state"] == "succeeded", job
         graph = client.get_graph(job["result"]["model_id"])
