@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/scaling.py [--sizes 10000 100000 1000000] [--mapper-steps 50000] [--jobs 20]
                                       [--stream-steps 1000000] [--stream-discovery-sizes 1000000 ... 30000000]
-                                      [--parts sizes mapper jobs streaming threads stream-discovery] [--quick]
+                                      [--parts sizes mapper jobs streaming threads stream-discovery service-stream]
+                                      [--quick]
 
 1. discovery wall time and peak resident memory versus steps (painting, random exploration,
    100-step episodes), each size in a fresh subprocess; the log-log slope of time and memory.
@@ -17,6 +18,11 @@
 4. screening (``model.streaming``) of a ``--stream-steps`` NPZ read in chunks against the
    same screening in memory: wall time, peak memory, the largest difference of the entropies.
 5. serial discovery with 1 and 2 torch threads (every other part uses 1, as the job workers do).
+7. the service's path for a big upload, in one process without HTTP: ``Storage.add_dataset_file``
+   (validated, hashed and stored chunk by chunk) and a discover job run in place (``run_job``,
+   streaming: discovery over the stored file, the DBN fitted on the 500k-step sample for
+   ``--service-fit-epochs`` epochs), against the in-memory path (``add_dataset`` + a job that
+   loads the dataset) at the smallest size; wall time and peak memory of each step.
 6. discovery over the stream (``model.streaming.discover_npz``: the search on a 500k-step sample,
    the check and the entropies on every step, chunks of 100k steps) of NPZ files written chunk by
    chunk (``NpzWriter``) from 1M to ``--stream-discovery-sizes`` steps: wall time and peak memory,
@@ -34,6 +40,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -187,6 +194,32 @@ print(json.dumps({"mode": mode, "wall_s": time.perf_counter() - t, "peak_rss_mib
                   "reward_entropy": graph.conditional_entropy["reward"]}))
 """
 
+SERVICE_STREAM_CHILD = PRELUDE + r"""
+from pathlib import Path
+from service.jobs import StoreLocation, run_job
+from service.storage import Storage
+mode, npz, root, epochs = sys.argv[1], sys.argv[2], Path(sys.argv[3]), int(sys.argv[4])
+storage = Storage(root, root / "lg.db", 30.0)
+storage.init()
+t = time.perf_counter()
+if mode == "stream":
+    with open(npz, "rb") as fh:
+        record, _ = storage.add_dataset_file("bench", fh, None, "upload")
+else:
+    from model.data import Dataset
+    record, _ = storage.add_dataset("bench", Dataset.from_npz(npz), "upload")
+upload_s, upload_peak = time.perf_counter() - t, peak_mib()
+config = {"seed": 0, "fit": {"max_epochs": epochs, "patience": epochs}}
+job, _ = storage.create_job("bench", "discover", {"dataset_id": record.id, "config": config,
+                                                  "stream": mode == "stream"}, dataset_id=record.id)
+t = time.perf_counter()
+run_job(StoreLocation(str(root), str(root / "lg.db"), 30.0), job.id)
+done = storage.job(job.id)
+print(json.dumps({"mode": mode, "steps": record.n_steps, "upload_s": upload_s, "upload_peak_rss_mib": upload_peak,
+                  "job_s": time.perf_counter() - t, "peak_rss_mib": peak_mib(), "state": done.state,
+                  "error": done.error}))
+"""
+
 THREADS_CHILD = PRELUDE + r"""
 threads, steps, seed = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 torch.set_num_threads(threads)
@@ -330,6 +363,26 @@ def stream_discovery_part(sizes: list[int], seed: int, in_memory_max: int) -> di
     return result
 
 
+def service_stream_part(sizes: list[int], seed: int, epochs: int) -> dict:
+    print(f"\n7. the service's big-upload path (store + discover job, DBN {epochs} epochs on the sample)\n"
+          f"{'steps':>10} {'mode':>9} {'store s':>8} {'store MiB':>10} {'job s':>8} {'peak MiB':>9}  state")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="lgsvcstream") as tmp:
+        for index, steps in enumerate(sizes):
+            path = str(Path(tmp) / f"data_{steps}.npz")
+            child(STREAM_DISCOVERY_WRITE_CHILD, steps, seed, path, timeout=3600)
+            for mode in ["stream"] + (["in-memory"] if index == 0 else []):
+                root = Path(tmp) / f"store_{steps}_{mode}"
+                root.mkdir()
+                row = child(SERVICE_STREAM_CHILD, mode, path, root, epochs, timeout=3600)
+                rows.append(row)
+                print(f"{row['steps']:10d} {mode:>9} {row['upload_s']:8.1f} {row['upload_peak_rss_mib']:10.0f} "
+                      f"{row['job_s']:8.1f} {row['peak_rss_mib']:9.0f}  {row['state']}")
+                shutil.rmtree(root)
+            Path(path).unlink()
+    return {"rows": rows, "fit_epochs": epochs}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000, 10_000_000])
@@ -343,13 +396,17 @@ def main() -> None:
                         default=[1_000_000, 3_000_000, 10_000_000, 30_000_000])
     parser.add_argument("--in-memory-max", type=int, default=3_000_000,
                         help="part 6 also runs in-memory discovery up to this many steps")
+    parser.add_argument("--service-stream-sizes", type=int, nargs="+", default=[3_000_000, 10_000_000])
+    parser.add_argument("--service-fit-epochs", type=int, default=3)
     parser.add_argument("--parts", nargs="+",
-                        default=["sizes", "mapper", "jobs", "streaming", "threads", "stream-discovery"])
+                        default=["sizes", "mapper", "jobs", "streaming", "threads", "stream-discovery",
+                                 "service-stream"])
     parser.add_argument("--quick", action="store_true", help="10k and 100k steps, 10k for the mappers, 6 jobs")
     args = parser.parse_args()
     if args.quick:
         args.sizes, args.mapper_steps, args.jobs, args.stream_steps = [10_000, 100_000], 10_000, 6, 100_000
         args.stream_discovery_sizes, args.in_memory_max = [200_000, 1_000_000], 200_000
+        args.service_stream_sizes, args.service_fit_epochs = [200_000], 1
     started = time.perf_counter()
     report: dict = {"command": "python " + " ".join(sys.argv), "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
                     "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
@@ -366,10 +423,13 @@ def main() -> None:
         report["threads"] = threads_part(min(args.mapper_steps, 10_000), args.seed)
     if "stream-discovery" in args.parts:
         report["stream-discovery"] = stream_discovery_part(args.stream_discovery_sizes, args.seed, args.in_memory_max)
+    if "service-stream" in args.parts:
+        report["service-stream"] = service_stream_part(args.service_stream_sizes, args.seed, args.service_fit_epochs)
     report["machine"]["load_avg_at_end"] = os.getloadavg()
     report["total_s"] = time.perf_counter() - started
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    if RESULTS.exists() and set(args.parts) != {"sizes", "mapper", "jobs", "streaming", "threads", "stream-discovery"}:
+    if RESULTS.exists() and set(args.parts) != {"sizes", "mapper", "jobs", "streaming", "threads", "stream-discovery",
+                                                   "service-stream"}:
         previous = json.loads(RESULTS.read_text())  # parts not run now keep their last figures and command
         this_run = {k: report[k] for k in ("command", "when", "machine", "total_s")}
         report = {**previous, **{k: v for k, v in report.items() if k in args.parts},
