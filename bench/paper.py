@@ -382,6 +382,8 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     parser.add_argument("--cem-iterations", type=int, default=None)
     parser.add_argument("--weightings", nargs="+", type=float, default=None)
     parser.add_argument("--modelfree-max-steps", type=int, default=None)
+    parser.add_argument("--no-proposed-cem", action="store_true",
+                        help="plan the proposed method with value iteration only (not also with CEM)")
     parser.add_argument("--workers", type=int, default=None,
                         help="processes for independent (seed, task, layout) groups (default: 2 with --quick, else 1)")
     args = parser.parse_args(argv)
@@ -394,6 +396,8 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     for k in ("tasks", "layouts", "sizes", "seeds", "methods", "weightings"):
         if k in overrides:
             overrides[k] = tuple(overrides[k])
+    if args.no_proposed_cem:
+        overrides["proposed_cem"] = False
     config = replace(config, **overrides)
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
