@@ -305,7 +305,12 @@ R = TypeVar("R")
 
 
 class TaskMapper(Protocol):
-    """Runs independent search pieces; the seam a distributed executor (Ray) plugs into."""
+    """Runs independent search pieces; the seam a distributed executor (Ray) plugs into.
+
+    A mapper with a true ``distributed`` attribute is also handed the open variables (one
+    piece each, which map their attribute searches through the same mapper); otherwise they
+    run one after the other in this process, with progress reported inside each.
+    """
 
     def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]: ...
 
@@ -426,8 +431,9 @@ def discover(
 ) -> CausalGraph:
     """Find memory units that explain the stochastic variables of ``dataset``; returns the causal graph.
 
-    ``mapper`` runs the independent searches (one per attribute and round); the default runs
-    them in this process. Any mapper gives the same graph.
+    ``mapper`` runs the independent searches (one per attribute and round, and one per open
+    variable when it is ``distributed``); the default runs them in this process. Any mapper
+    gives the same graph.
     """
     config = config or DiscoveryConfig()
     mapper = mapper or SerialMapper()
@@ -462,43 +468,35 @@ def discover(
             open_list.append(var)
         progress("screening", 0.1 * (index + 1) / len(variables), f"H({var} | {', '.join(parents) or '-'}) = {h:.4g}")
 
-    # 2-3. Search and memory units (lines 9-27).
+    # 2-3. Search and memory units (lines 9-27). The open variables are searched independently,
+    # each with its own generator (the first keeps the split's, as a one-variable run always did),
+    # so a distributed mapper may run them at once with the serial run's results.
     units: list[MemoryUnit] = []
     memory_of: dict[str, list[str]] = {var: [] for var in variables}
     entropy_final = dict(entropy_markov)
     log: list[dict[str, Any]] = []
     context = _SearchContext(dataset, config, estimator, feats, fit_steps, val_steps, rng, mapper)
-    for v_index, var in enumerate(open_list):
-        def reporter(lo: float, hi: float, v_index: int = v_index) -> Callable[[float, str], None]:
-            def report(fraction: float, message: str) -> None:
-                share = v_index + lo + (hi - lo) * fraction
-                progress("search", 0.1 + 0.85 * share / len(open_list), message)
+    tasks = [VariableTask(context, var, v_index, tuple(markov_parents[var]), entropy_markov[var])
+             for v_index, var in enumerate(open_list)]
+    if getattr(mapper, "distributed", False) and len(tasks) > 1:
+        progress("search", 0.1, f"searching {len(tasks)} variables at once: {', '.join(open_list)}")
+        results = mapper.map(run_variable_task, tasks)
+    else:  # in this process: one task after the other, with progress within each
+        results = []
+        for task in tasks:
+            def report(fraction: float, message: str, v_index: int = task.v_index) -> None:
+                progress("search", 0.1 + 0.85 * (v_index + fraction) / len(open_list), message)
 
-            return report
-
-        found, h_final, rounds = _search_variable(
-            context, var, v_index, markov_parents[var], len(units), reporter(0.0, 0.6)
-        )
-        if found and config.select_parents:
-            # The Markov parents were chosen before any memory existed; with the memory in
-            # hand a parent can become informative (the brush's position matters once we know
-            # it is loaded). Re-select them given the units, and search again if they changed.
-            fixed = [column for _, column in found]
-            reselected = _select_parents(dataset, CountsEstimator(), feats.targets[var], feats,
-                                         candidates_of_parents, fit_steps, val_steps, config, fixed=fixed)
-            if set(reselected) != set(markov_parents[var]):
-                log += [dict(entry, superseded=True) for entry in rounds]
-                markov_parents[var] = reselected
-                x_parents = [feats.parents[p] for p in reselected]
-                entropy_markov[var] = _whole_entropy(estimator, feats.targets[var], x_parents, config.seed)
-                found, h_final, rounds = _search_variable(
-                    context, var, v_index, reselected, len(units), reporter(0.6, 1.0)
-                )
-        log += rounds
-        for unit, _ in found:
+            results.append(_explain_variable(task, report))
+    for task, result in zip(tasks, results, strict=True):
+        var = task.var
+        markov_parents[var], entropy_markov[var] = list(result.markov), result.entropy_markov
+        log += result.log
+        for unit in result.units:  # ids in the order of the variables, as a serial search numbers them
+            unit = dataclasses.replace(unit, id=f"M{len(units)}")
             units.append(unit)
             memory_of[var].append(unit.id)
-        entropy_final[var] = h_final if found else entropy_markov[var]
+        entropy_final[var] = result.entropy_final
     progress("done", 1.0, f"{len(units)} memory unit(s)")
     graph_vars: list[Variable] = []
     for spec in dataset.attributes:
@@ -529,6 +527,64 @@ class _SearchContext:
     val_steps: np.ndarray
     rng: np.random.Generator
     mapper: TaskMapper
+
+
+@dataclass
+class VariableTask:
+    """The search for the hidden causes of one open variable (independent of the others)."""
+
+    context: _SearchContext
+    var: str
+    v_index: int
+    markov: tuple[str, ...]
+    entropy_markov: float
+    """H(X | markov) over every step, from the screening."""
+
+
+@dataclass
+class VariableResult:
+    markov: tuple[str, ...]
+    """Markov parents, re-selected given the units found."""
+    entropy_markov: float
+    units: list[MemoryUnit]
+    """Accepted units, with ids local to this variable (renumbered by :func:`discover`)."""
+    entropy_final: float
+    log: list[dict[str, Any]]
+
+
+def run_variable_task(task: VariableTask) -> VariableResult:
+    """Top-level (picklable) entry point of one variable's search."""
+    return _explain_variable(task, lambda fraction, message: None)
+
+
+def _explain_variable(task: VariableTask, report: Callable[[float, str], None]) -> VariableResult:
+    ctx, var, markov = task.context, task.var, list(task.markov)
+    config, feats = ctx.config, ctx.feats
+    rng = ctx.rng if task.v_index == 0 else np.random.default_rng([config.seed, 23, task.v_index])
+    ctx = dataclasses.replace(ctx, rng=rng)
+    candidates_of_parents = [a.name for a in ctx.dataset.attributes] + [ACTION]
+    h_markov = task.entropy_markov
+
+    def span(lo: float, hi: float) -> Callable[[float, str], None]:
+        return lambda fraction, message: report(lo + (hi - lo) * fraction, message)
+
+    found, h_final, rounds = _search_variable(ctx, var, task.v_index, markov, 0, span(0.0, 0.6))
+    log: list[dict[str, Any]] = []
+    if found and config.select_parents:
+        # The Markov parents were chosen before any memory existed; with the memory in
+        # hand a parent can become informative (the brush's position matters once we know
+        # it is loaded). Re-select them given the units, and search again if they changed.
+        fixed = [column for _, column in found]
+        reselected = _select_parents(ctx.dataset, CountsEstimator(), feats.targets[var], feats,
+                                     candidates_of_parents, ctx.fit_steps, ctx.val_steps, config, fixed=fixed)
+        if set(reselected) != set(markov):
+            log += [dict(entry, superseded=True) for entry in rounds]
+            markov = reselected
+            h_markov = _whole_entropy(ctx.estimator, feats.targets[var], [feats.parents[p] for p in markov],
+                                      config.seed)
+            found, h_final, rounds = _search_variable(ctx, var, task.v_index, markov, 0, span(0.6, 1.0))
+    log += rounds
+    return VariableResult(tuple(markov), h_markov, [unit for unit, _ in found], h_final if found else h_markov, log)
 
 
 def _search_variable(

@@ -97,6 +97,9 @@ class RayMapper:
     (the dataset) is not put again. Results come back in the order of the items.
     """
 
+    distributed = True
+    """Discovery also hands it the open variables, one task each (they nest their attribute searches)."""
+
     def __init__(self, num_cpus: float = 1.0, max_retries: int = 3) -> None:
         self.num_cpus = num_cpus
         self.max_retries = max_retries

@@ -150,3 +150,30 @@ def test_config_from_json_rejects_unknown_options() -> None:
 def test_single_episode_is_an_error() -> None:
     with pytest.raises(DatasetError, match="two episodes"):
         discover(generate(GridTask.painting(), 1, seed=0))
+
+
+class _PicklingMapper:
+    """A stand-in for a distributed mapper: every piece crosses a process boundary (pickle) both ways."""
+
+    distributed = True
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, int]] = []
+
+    def map(self, fn, items):
+        import pickle
+
+        self.calls.append((fn.__name__, len(items)))
+        return [pickle.loads(pickle.dumps(fn(pickle.loads(pickle.dumps(item))))) for item in items]
+
+
+def test_a_distributed_mapper_searches_the_variables_at_once_with_the_serial_result():
+    data = generate(GridTask.painting(), 200, seed=4, options=SyntheticOptions(distractor=True))
+    config = DiscoveryConfig(seed=0)
+    serial = discover(data, config)
+    assert set(serial.diagnostics["open"]) == {"ball", "reward"}  # two open variables to spread
+    mapper = _PicklingMapper()
+    spread = discover(data, config, mapper=mapper)
+    assert mapper.calls == [("run_variable_task", 2)]  # the attribute searches go to the pickled copies
+    assert json.dumps(spread.to_json(), sort_keys=True) == json.dumps(serial.to_json(), sort_keys=True)
+    assert [u.id for u in spread.memory_units] == [f"M{i}" for i in range(len(spread.memory_units))]

@@ -20,7 +20,7 @@ ray = pytest.importorskip("ray")
 from lg_server import ServiceProcess  # noqa: E402
 
 from model.discovery import DiscoveryConfig, discover  # noqa: E402
-from model.synthetic import GridTask, generate  # noqa: E402
+from model.synthetic import GridTask, SyntheticOptions, generate  # noqa: E402
 from service.errors import PROBLEM_BASE  # noqa: E402
 from service.jobs import INTERRUPTED, StoreLocation  # noqa: E402
 from service.ray_executor import RayJobExecutor  # noqa: E402
@@ -198,6 +198,16 @@ def test_ray_mapper_gives_the_serial_graph(ray_address):
     graph, tasks, puts = ray.get(ray.remote(_discover_with_ray_mapper).options(num_cpus=1).remote(data, config))
     assert graph == json.dumps(serial.to_json(), sort_keys=True)
     assert tasks >= 2 and puts == 1  # the dataset went to the object store once, for all rounds
+
+
+def test_ray_mapper_spreads_the_open_variables_with_the_serial_graph(ray_address):
+    data = generate(GridTask.painting(), 200, seed=4, options=SyntheticOptions(distractor=True))
+    config = DiscoveryConfig(seed=0)
+    serial = discover(data, config)
+    assert set(serial.diagnostics["open"]) == {"ball", "reward"}
+    graph, tasks, _ = ray.get(ray.remote(_discover_with_ray_mapper).options(num_cpus=1).remote(data, config))
+    assert graph == json.dumps(serial.to_json(), sort_keys=True)
+    assert tasks == 2  # one task per open variable; their attribute searches are nested tasks
 
 
 def test_discover_jobs_pick_the_ray_mapper_only_on_ray(ray_address):
