@@ -85,20 +85,28 @@ print(json.dumps({"steps": data.n_steps, "episodes": data.n_episodes, "generate_
 """
 
 MAPPER_CHILD = PRELUDE + r"""
-mode, steps, seed, tmp = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+mode, steps, seed, tmp, variant = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
 mapper, init_s = None, 0.0
+def variant_data(n, s):
+    if variant == "distractor":
+        return sized(n, s, distractor=True)
+    # One attribute, noisy moves: two open variables (tool, reward) against one attribute. Fixed at
+    # 300 episodes (seed 4): with more data the cells absorb the noise and only the reward stays open.
+    episodes = 300 if s == seed else 30
+    return generate(GridTask.painting(), episodes, seed=4 + s - seed, options=SyntheticOptions(noise=0.1))
 if mode.startswith("ray"):
     from service.ray_mapper import RayMapper, init_ray
     t = time.perf_counter()
     init_ray(num_cpus=int(mode.removeprefix("ray")), _temp_dir=tmp, log_to_driver=False)
     init_s = time.perf_counter() - t
     mapper = RayMapper()
-discover(sized(3000, seed + 1, distractor=True), DiscoveryConfig(seed=0), mapper=mapper)  # warm-up
-data = sized(steps, seed, distractor=True)
+discover(variant_data(3000, seed + 1), DiscoveryConfig(seed=0), mapper=mapper)  # warm-up
+data = variant_data(steps, seed)
 t = time.perf_counter()
 graph = discover(data, DiscoveryConfig(seed=0), mapper=mapper)
 wall = time.perf_counter() - t
-print(json.dumps({"mode": mode, "steps": data.n_steps, "attributes": data.attribute_names, "wall_s": wall,
+print(json.dumps({"mode": mode, "variant": variant, "open": graph.diagnostics["open"],
+                  "steps": data.n_steps, "attributes": data.attribute_names, "wall_s": wall,
                   "ray_init_s": init_s, "driver_peak_rss_mib": peak_mib(), "ray_tasks": getattr(mapper, "tasks", 0),
                   "graph": json.dumps(graph.to_json(), sort_keys=True)}))
 """
@@ -284,20 +292,24 @@ def sizes_part(sizes: list[int], seed: int, max_run_s: float) -> dict:
 
 
 def mapper_part(steps: int, seed: int) -> dict:
-    print(f"\n2. serial vs Ray mapper (painting + distractor, ~{steps} steps)\n"
-          f"{'mapper':>8} {'steps':>8} {'wall s':>8} {'ray init s':>10} {'tasks':>6} {'driver MiB':>10}")
-    rows = []
-    for mode in ("serial", "ray1", "ray2"):
-        with tempfile.TemporaryDirectory(prefix="lgray") as tmp:
-            row = child(MAPPER_CHILD, mode, steps, seed, tmp, timeout=900)
-        rows.append(row)
-        print(f"{mode:>8} {row['steps']:8d} {row['wall_s']:8.2f} {row['ray_init_s']:10.1f} {row['ray_tasks']:6d} "
-              f"{row['driver_peak_rss_mib']:10.0f}")
-    same = all(r["graph"] == rows[0]["graph"] for r in rows)
-    print(f"same graph from every mapper: {same}")
-    for r in rows:
-        r.pop("graph")
-    return {"rows": rows, "same_graph": same}
+    result = {}
+    for variant, what in (("distractor", "painting + distractor: 2 attributes, 2 open variables"),
+                          ("noisy", "noisy painting, 300 episodes: 1 attribute, 2 open variables")):
+        print(f"\n2. serial vs Ray mapper ({what}, ~{steps} steps)\n"
+              f"{'mapper':>8} {'steps':>8} {'wall s':>8} {'ray init s':>10} {'tasks':>6} {'driver MiB':>10}")
+        rows = []
+        for mode in ("serial", "ray1", "ray2"):
+            with tempfile.TemporaryDirectory(prefix="lgray") as tmp:
+                row = child(MAPPER_CHILD, mode, steps, seed, tmp, variant, timeout=900)
+            rows.append(row)
+            print(f"{mode:>8} {row['steps']:8d} {row['wall_s']:8.2f} {row['ray_init_s']:10.1f} {row['ray_tasks']:6d} "
+                  f"{row['driver_peak_rss_mib']:10.0f}")
+        same = all(r["graph"] == rows[0]["graph"] for r in rows)
+        print(f"open variables {rows[0]['open']}; same graph from every mapper: {same}")
+        for r in rows:
+            r.pop("graph")
+        result[variant] = {"rows": rows, "same_graph": same}
+    return {**result["distractor"], "one_attribute": result["noisy"]}
 
 
 def jobs_part(n_jobs: int) -> dict:

@@ -307,9 +307,10 @@ R = TypeVar("R")
 class TaskMapper(Protocol):
     """Runs independent search pieces; the seam a distributed executor (Ray) plugs into.
 
-    A mapper with a true ``distributed`` attribute is also handed the open variables (one
-    piece each, which map their attribute searches through the same mapper); otherwise they
-    run one after the other in this process, with progress reported inside each.
+    The pieces are the attribute searches of each round, the open variables one after the
+    other in this process. A mapper with a true ``distributed`` attribute is instead handed
+    the open variables, one piece each (searching its attributes itself), when there are more
+    of them than attributes: then that split is the wider one.
     """
 
     def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]: ...
@@ -431,9 +432,9 @@ def discover(
 ) -> CausalGraph:
     """Find memory units that explain the stochastic variables of ``dataset``; returns the causal graph.
 
-    ``mapper`` runs the independent searches (one per attribute and round, and one per open
-    variable when it is ``distributed``); the default runs them in this process. Any mapper
-    gives the same graph.
+    ``mapper`` runs the independent searches: one per attribute and round, or, for a
+    ``distributed`` mapper and more open variables than attributes, one per open variable.
+    The default runs them in this process. Any mapper gives the same graph.
     """
     config = config or DiscoveryConfig()
     mapper = mapper or SerialMapper()
@@ -478,9 +479,14 @@ def discover(
     context = _SearchContext(dataset, config, estimator, feats, fit_steps, val_steps, rng, mapper)
     tasks = [VariableTask(context, var, v_index, tuple(markov_parents[var]), entropy_markov[var])
              for v_index, var in enumerate(open_list)]
-    if getattr(mapper, "distributed", False) and len(tasks) > 1:
+    if getattr(mapper, "distributed", False) and len(tasks) > len(dataset.attributes):
+        # More open variables than attributes: one piece per variable spreads more than one per
+        # attribute and round (the default below), which also keeps the variables balanced.
+        # One level of pieces: each variable's attribute searches run inside its own piece. Nested
+        # tasks would block workers on their children and make Ray start (and import) more of them.
+        inner = dataclasses.replace(context, mapper=SerialMapper())
         progress("search", 0.1, f"searching {len(tasks)} variables at once: {', '.join(open_list)}")
-        results = mapper.map(run_variable_task, tasks)
+        results = mapper.map(run_variable_task, [dataclasses.replace(t, context=inner) for t in tasks])
     else:  # in this process: one task after the other, with progress within each
         results = []
         for task in tasks:

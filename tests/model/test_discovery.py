@@ -168,12 +168,18 @@ class _PicklingMapper:
 
 
 def test_a_distributed_mapper_searches_the_variables_at_once_with_the_serial_result():
-    data = generate(GridTask.painting(), 200, seed=4, options=SyntheticOptions(distractor=True))
+    # One attribute, two open variables (noisy moves and the delayed reward): one piece per variable.
+    data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise=0.1))
     config = DiscoveryConfig(seed=0)
     serial = discover(data, config)
-    assert set(serial.diagnostics["open"]) == {"ball", "reward"}  # two open variables to spread
+    assert serial.diagnostics["open"] == ["tool", "reward"] and serial.memory_units
     mapper = _PicklingMapper()
     spread = discover(data, config, mapper=mapper)
-    assert mapper.calls == [("run_variable_task", 2)]  # the attribute searches go to the pickled copies
+    assert mapper.calls == [("run_variable_task", 2)]  # each variable searches its attribute itself
     assert json.dumps(spread.to_json(), sort_keys=True) == json.dumps(serial.to_json(), sort_keys=True)
     assert [u.id for u in spread.memory_units] == [f"M{i}" for i in range(len(spread.memory_units))]
+    # As many attributes as open variables: the pieces stay the attribute searches of each round.
+    two = generate(GridTask.painting(), 200, seed=4, options=SyntheticOptions(distractor=True))
+    mapper = _PicklingMapper()
+    assert discover(two, config, mapper=mapper).to_json() == discover(two, config).to_json()
+    assert mapper.calls and {name for name, _ in mapper.calls} == {"run_search_task"}

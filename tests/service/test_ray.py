@@ -201,13 +201,13 @@ def test_ray_mapper_gives_the_serial_graph(ray_address):
 
 
 def test_ray_mapper_spreads_the_open_variables_with_the_serial_graph(ray_address):
-    data = generate(GridTask.painting(), 200, seed=4, options=SyntheticOptions(distractor=True))
+    data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise=0.1))
     config = DiscoveryConfig(seed=0)
     serial = discover(data, config)
-    assert set(serial.diagnostics["open"]) == {"ball", "reward"}
+    assert serial.diagnostics["open"] == ["tool", "reward"]  # more open variables than attributes
     graph, tasks, _ = ray.get(ray.remote(_discover_with_ray_mapper).options(num_cpus=1).remote(data, config))
     assert graph == json.dumps(serial.to_json(), sort_keys=True)
-    assert tasks == 2  # one task per open variable; their attribute searches are nested tasks
+    assert tasks == 2  # one task per open variable, each searching its attribute itself
 
 
 def test_discover_jobs_pick_the_ray_mapper_only_on_ray(ray_address):
