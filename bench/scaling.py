@@ -9,9 +9,10 @@
    100-step episodes), each size in a fresh subprocess; the log-log slope of time and memory.
    A size is skipped when the previous one's time or memory, scaled linearly, would pass
    ``--max-run-s`` or half of the free memory.
-2. the same discovery (painting with the distractor attribute ``ball``: two searches per round)
-   with the serial mapper and with :class:`service.ray_mapper.RayMapper` on a local Ray of 1
-   and 2 CPUs; each after a warm-up discovery, so worker start-up is not in the figure.
+2. the same discovery with the serial mapper and with :class:`service.ray_mapper.RayMapper` on a
+   local Ray of 1 and 2 CPUs, on painting with the distractor attribute ``ball`` (two searches
+   per round) and on noisy one-attribute painting (two open variables: one task each); each
+   after a warm-up discovery, so worker start-up is not in the figure.
 3. jobs per minute for ``--jobs`` small discover jobs submitted at once: the process executor
    (2 workers) against the Ray executor (a local Ray of 2 CPUs, 1 CPU per job), after two
    warm-up jobs that start the workers.
