@@ -1,0 +1,64 @@
+"""Merge runs of ``bench/paper.py`` that differ only in their sizes into one aggregate.
+
+    .venv/bin/python bench/paper_merge.py --out bench/results/paper-proposed \\
+        bench/results/paper-proposed-full bench/results/paper-proposed-painting300 bench/results/paper-proposed-tire1000
+
+Copies every cell into ``--out``/cells, writes its ``config.json`` (the runs' configuration with
+the union of their sizes and tasks), then ``<out>.json`` and ``<out>.md`` and the plots
+``docs/img/results_<name>_<task>.png`` exactly as ``bench/paper.py`` aggregates a run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from bench.paper import FULL, PaperConfig, aggregate, markdown, plot  # noqa: E402
+
+MAY_DIFFER = ("sizes", "tasks")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run directories of bench/paper.py")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--plots", type=Path, default=REPO / "docs" / "img")
+    args = parser.parse_args()
+    configs = [json.loads((run / "config.json").read_text()) for run in args.runs]
+    for run, doc in zip(args.runs[1:], configs[1:], strict=True):
+        differ = sorted(k for k in doc if k not in MAY_DIFFER and doc[k] != configs[0][k])
+        if differ:
+            raise SystemExit(f"{run} differs from {args.runs[0]} in {', '.join(differ)}: not one configuration")
+    merged = dict(configs[0])
+    for key in MAY_DIFFER:
+        merged[key] = sorted({v for doc in configs for v in doc[key]}, key=lambda v: (str(type(v)), v))
+    known = {f.name for f in fields(PaperConfig)}
+    config = replace(FULL, **{k: tuple(v) if isinstance(v, list) else v for k, v in merged.items() if k in known})
+    shutil.rmtree(args.out, ignore_errors=True)
+    (args.out / "cells").mkdir(parents=True)
+    for run in args.runs:
+        for cell in (run / "cells").glob("*.json"):
+            shutil.copy(cell, args.out / "cells" / cell.name)
+    (args.out / "config.json").write_text(json.dumps(json.loads(json.dumps(config.to_json())), indent=1))
+    summary = aggregate(config, args.out)
+    runs = [run.parent / f"{run.name}.json" for run in args.runs]
+    summary["machine"] = json.loads(runs[0].read_text())["machine"] if runs[0].exists() else None
+    summary["runs"] = [json.loads(r.read_text())["run"] for r in runs if r.exists()]
+    name = args.out.name.replace("-", "_")
+    summary["plots"] = plot(summary, lambda task: args.plots / f"results_{name}_{task}.png")
+    (args.out.parent / f"{args.out.name}.json").write_text(json.dumps(summary, indent=1))
+    (args.out.parent / f"{args.out.name}.md").write_text(markdown(summary))
+    print(markdown(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
