@@ -31,7 +31,6 @@ from model.dbn import FitConfig, fit_dbn, split_episodes
 from model.discovery import DiscoveryConfig, discover
 from model.planning import CEMConfig, ValueIterationPlanner
 from simulator.collect import collect_dataset
-from simulator.painting import PaintingLayout
 from simulator.rollout import run_policy
 from simulator.scripted import ScriptedPolicy, shortest_plan
 from simulator.tasks import get_task
@@ -154,14 +153,7 @@ class OptimalPathGuide:
         self.oracle.reset()
 
     def propose(self, observation: dict[str, np.ndarray]) -> list[list[int]]:
-        oracle = self.oracle
-        cell = oracle.cell_of(observation[oracle.attribute])
-        # The true hidden state after this observation, as ScriptedPolicy.act updates it (without its own search).
-        if isinstance(oracle.spec, PaintingLayout):
-            oracle.hidden = (oracle.hidden[0] or cell == oracle.spec.bucket,)
-        else:
-            oracle.hidden = tuple(h or cell == nut for h, nut in zip(oracle.hidden, oracle.spec.nuts, strict=True))
-        state = (cell, oracle.hidden)
+        state = self.oracle.observe(observation)  # the true state, without the policy's own search
         if state not in self.plans:
             self.plans[state] = shortest_plan(self.oracle.spec, self.oracle.shape, state)
         return [list(self.plans[state])]

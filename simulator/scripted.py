@@ -86,17 +86,21 @@ class ScriptedPolicy:
         index = np.rint((np.asarray(position, dtype=np.float64) - self.origin) / self.pitch).astype(np.int64)
         return (int(index[0]), int(index[1]), int(index[2]))
 
-    def act(self, observation: Mapping[str, np.ndarray]) -> int:
+    def observe(self, observation: Mapping[str, np.ndarray]) -> State:
+        """Track the true hidden state through ``observation``; returns the state ``(cell, hidden)``."""
         cell = self.cell_of(observation[self.attribute])
         if isinstance(self.spec, PaintingLayout):
             self.hidden = (self.hidden[0] or cell == self.spec.bucket,)
         else:
             self.hidden = tuple(h or cell == nut for h, nut in zip(self.hidden, self.spec.nuts, strict=True))
-        state = (cell, self.hidden)
-        if state not in self._next:
+        return (cell, self.hidden)
+
+    def act(self, observation: Mapping[str, np.ndarray]) -> int:
+        start = self.observe(observation)
+        if start not in self._next:
             # Every suffix of a shortest plan is a shortest plan: remember the whole path.
-            for action in shortest_plan(self.spec, self.shape, state):
+            state = start
+            for action in shortest_plan(self.spec, self.shape, start):
                 self._next[state] = action
                 state, _ = successor(self.spec, self.shape, state, action)
-            state = (cell, self.hidden)
-        return self._next[state]
+        return self._next[start]
