@@ -39,7 +39,7 @@ def main() -> int:
             raise SystemExit(f"{run} differs from {args.runs[0]} in {', '.join(differ)}: not one configuration")
     merged = dict(configs[0])
     for key in MAY_DIFFER:
-        merged[key] = sorted({v for doc in configs for v in doc[key]}, key=lambda v: (str(type(v)), v))
+        merged[key] = sorted({v for doc in configs for v in doc[key]})
     known = {f.name for f in fields(PaperConfig)}
     config = replace(FULL, **{k: tuple(v) if isinstance(v, list) else v for k, v in merged.items() if k in known})
     shutil.rmtree(args.out, ignore_errors=True)

@@ -1,4 +1,4 @@
-"""Screening datasets bigger than memory: step 1 of discovery from an NPZ file read in chunks of episodes.
+"""Datasets bigger than memory: NPZ files read (and written) in chunks of episodes.
 
 ::
 
@@ -9,20 +9,17 @@
              H(X | pa(X)) = -(1/N) sum_{y,x} n(y, x) log(n(y, x) / n(y))            (eq. 2, counts)
 
 The counts of the frequency estimator add up over chunks (and over machines:
-:meth:`CountTable.merge`), so the screening equals the in-memory one for the same parents,
-up to the order of a floating-point sum. Memory holds one chunk plus the table, whose size
-is the number of distinct (parents, X) configurations, not the number of steps.
+:meth:`CountTable.merge`), so :func:`screen_npz` equals the in-memory screening for the same
+parents, up to the order of a floating-point sum. Memory holds one chunk plus the table, whose
+size is the number of distinct (parents, X) configurations, not the number of steps.
 
-What this covers, and what it does not (yet):
-
-* the counts estimator with given parents: all attributes and the action (``select_parents=False``)
-  or parents chosen elsewhere, e.g. by :func:`model.discovery.discover` on an in-memory subsample;
-* cells derived from data with at most ``max_exact`` distinct values per dimension (gridded data)
-  or a fixed ``config.bins``; the gap-finding cells of noisy continuous data need one more pass
-  (a summed 200-bin histogram per dimension) and raise :class:`ConfigError` here;
-* not parent selection by held-out score (it would need count tables of the fit and held-out
-  episodes, and per-episode sums for the standard errors), nor the search for memory units
-  (latches need each episode's history; streaming it means per-chunk candidate scoring).
+:func:`discover_npz` is the whole of Algorithm 1 over such a file: parent selection and the
+search for memory units run in memory on a seeded sample of episodes (they need held-out
+tables and each episode's history), then count tables of every step check the units and give
+the entropies (its docstring has the passes). :class:`NpzWriter` writes such files chunk by
+chunk. Only the counts estimator streams; :func:`screen_npz` needs gridded data or a fixed
+``config.bins`` (the gap-finding cells of noisy data need all values), where
+:func:`discover_npz` takes noisy data's cells from its sample.
 """
 
 from __future__ import annotations
@@ -226,6 +223,44 @@ class _ValueSummary:
         return Discretizer.fit(self.stand_in(), bins)
 
 
+class _CodingSummary:
+    """The value summaries every coded variable needs, added up chunk by chunk (pass 1)."""
+
+    def __init__(self, attributes: tuple[AttributeSpec, ...], action_space: ActionSpace) -> None:
+        self.attributes = {a.name: _ValueSummary(MAX_EXACT) for a in attributes}
+        self.action = None if action_space.discrete else _ValueSummary(MAX_EXACT)
+        self.reward = _ValueSummary(REWARD_MAX_DISTINCT)
+
+    def add(self, chunk: Dataset) -> None:
+        for name, summary in self.attributes.items():
+            summary.add(chunk.observations[name])
+        if self.action is not None:
+            self.action.add(chunk.actions)
+        self.reward.add(chunk.rewards)
+
+    def coding(self, config: DiscoveryConfig, sample: Dataset | None = None) -> tuple[StreamCoding, str]:
+        """The coding, and where its cells come from: ``"all data"`` (gridded data, or ``config.bins``), or
+        — only when a ``sample`` is given and the data is too noisy for exact cells — ``"sample"``."""
+        try:
+            discretizers = {name: s.discretizer(config.bins, f"attribute {name!r}")
+                            for name, s in self.attributes.items()}
+            if self.action is not None:
+                discretizers[ACTION] = self.action.discretizer(config.bins, "the action")
+            kind = "all data"
+        except ConfigError:
+            if sample is None:
+                raise
+            discretizers = {name: Discretizer.fit(sample.observations[name], config.bins) for name in self.attributes}
+            if self.action is not None:
+                discretizers[ACTION] = Discretizer.fit(sample.actions, config.bins)
+            kind = "sample"
+        values = self.reward.distinct[0]
+        if values is not None:
+            return StreamCoding(discretizers, values, None), kind
+        lo, hi = float(self.reward.lo[0]), float(self.reward.hi[0])  # type: ignore[index]
+        return StreamCoding(discretizers, None, Discretizer.fit(np.array([lo, hi]), config.reward_bins)), kind
+
+
 @dataclass
 class StreamCoding:
     """How each variable of a streamed dataset is coded, fitted on all chunks (pass 1)."""
@@ -238,23 +273,10 @@ class StreamCoding:
 
     @classmethod
     def fit(cls, chunks: NpzChunks, config: DiscoveryConfig) -> StreamCoding:
-        summaries = {a.name: _ValueSummary(MAX_EXACT) for a in chunks.attributes}
-        action = None if chunks.action_space.discrete else _ValueSummary(MAX_EXACT)
-        reward = _ValueSummary(REWARD_MAX_DISTINCT)
+        summary = _CodingSummary(chunks.attributes, chunks.action_space)
         for chunk in chunks:
-            for name, summary in summaries.items():
-                summary.add(chunk.observations[name])
-            if action is not None:
-                action.add(chunk.actions)
-            reward.add(chunk.rewards)
-        discretizers = {name: s.discretizer(config.bins, f"attribute {name!r}") for name, s in summaries.items()}
-        if action is not None:
-            discretizers[ACTION] = action.discretizer(config.bins, "the action")
-        values = reward.distinct[0]
-        if values is not None:
-            return cls(discretizers, values, None)
-        lo, hi = float(reward.lo[0]), float(reward.hi[0])  # type: ignore[index]
-        return cls(discretizers, None, Discretizer.fit(np.array([lo, hi]), config.reward_bins))
+            summary.add(chunk)
+        return summary.coding(config)[0]
 
     def columns(self, chunk: Dataset) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """``(parents at t, targets)`` codes of a chunk, as discovery's features code them."""
@@ -430,11 +452,14 @@ class NpzWriter:
                         while block := source.read(1 << 24):
                             f.write(block)
         finally:
-            for raw, handle in self._parts.values():
-                handle.close()
-                raw.unlink(missing_ok=True)
-            self._closed = True
+            self._discard_parts()
         return self.path
+
+    def _discard_parts(self) -> None:
+        for raw, handle in self._parts.values():
+            handle.close()
+            raw.unlink(missing_ok=True)
+        self._closed = True
 
     def __enter__(self) -> NpzWriter:
         return self
@@ -443,10 +468,7 @@ class NpzWriter:
         if exc[0] is None:
             self.close()
         else:  # an error while writing: leave no half-written archive behind
-            for raw, handle in self._parts.values():
-                handle.close()
-                raw.unlink(missing_ok=True)
-            self._closed = True
+            self._discard_parts()
 
 
 # -- discovery over the stream ------------------------------------------------------------------------------
@@ -475,7 +497,20 @@ def discover_npz(
     progress: ProgressCallback = silent,
     mapper: TaskMapper | None = None,
 ) -> CausalGraph:
-    """Algorithm 1 on an NPZ bigger than memory: search on a sample, check and measure on every step.
+    """Algorithm 1 on an NPZ bigger than memory: search on a sample, check and measure on every step
+    (:func:`discover_npz_with_sample` without the sample)."""
+    return discover_npz_with_sample(path, config, options, progress, mapper)[0]
+
+
+def discover_npz_with_sample(
+    path: str | Path,
+    config: DiscoveryConfig | None = None,
+    options: StreamOptions | None = None,
+    progress: ProgressCallback = silent,
+    mapper: TaskMapper | None = None,
+) -> tuple[CausalGraph, Dataset]:
+    """The graph of :func:`discover_npz` and the sample of episodes it searched on (in memory:
+    what a model fitted to a stream, such as the DBN of a service job, is fitted on).
 
     ::
 
@@ -503,19 +538,13 @@ def discover_npz(
     if lengths.shape[0] < 2:
         raise DatasetError("discovery needs at least two episodes (one is held out)", field="trajectories")
     rng = np.random.default_rng([config.seed, 11])
-    in_sample = _sample_episodes(lengths, options.sample_steps, rng)  # = sample_of(lengths, config, options)
+    in_sample = _sample_episodes(lengths, options.sample_steps, rng)
 
     # Pass 1: cells and the sample.
-    summaries = {a.name: _ValueSummary(MAX_EXACT) for a in chunks.attributes}
-    action_summary = None if chunks.action_space.discrete else _ValueSummary(MAX_EXACT)
-    reward_summary = _ValueSummary(REWARD_MAX_DISTINCT)
+    summary = _CodingSummary(chunks.attributes, chunks.action_space)
     pieces: list[Dataset] = []
     for index, ((first, end), chunk) in enumerate(zip(chunks.episode_ranges(), chunks, strict=True)):
-        for name, summary in summaries.items():
-            summary.add(chunk.observations[name])
-        if action_summary is not None:
-            action_summary.add(chunk.actions)
-        reward_summary.add(chunk.rewards)
+        summary.add(chunk)
         keep = np.flatnonzero(in_sample[first:end])
         if keep.size:
             pieces.append(chunk.subset(keep))
@@ -528,7 +557,7 @@ def discover_npz(
         progress(stage, 0.1 + 0.5 * fraction, f"sample of {sample.n_episodes} episodes: {message}")
 
     found = discover(sample, config, sample_progress, mapper)
-    coding, coding_kind = _stream_coding(summaries, action_summary, reward_summary, sample, found, config)
+    coding, coding_kind = summary.coding(config, sample)
 
     # Pass 2: count tables, fit and held-out apart.
     held_out = _held_out_episodes(in_sample, config.holdout_fraction, rng)
@@ -569,30 +598,29 @@ def discover_npz(
 
     # Result: whole-data entropies, and the units that hold on the full data.
     checks: dict[str, Any] = {}
-    kept_units: list[MemoryUnit] = []
+    kept: dict[str, MemoryUnit] = {}  # unit id -> the unit with its gain on every step
     entropy: dict[str, dict[str, float]] = {}
     for var in variables:
         h = [fit.merge(val).entropy() for fit, val in tables[var]]
-        kept = True
+        holds = True
         if var in checked:
             s_d, s_w, s_dd, s_dw, s_ww = sums[var]
             gain = s_d / s_w if s_w else 0.0
             stderr = float(np.sqrt(max(s_dd - 2 * gain * s_dw + gain * gain * s_ww, 0.0)) / s_w) if s_w else math.inf
-            kept = bool(s_w) and bool(gain >= max(config.min_information_gain, config.significance * stderr))
+            holds = bool(s_w) and bool(gain >= max(config.min_information_gain, config.significance * stderr))
             checks[var] = {"units": [u.id for u in units[var]], "heldout_gain": float(gain), "heldout_stderr": stderr,
                            "heldout_steps": int(s_w), "unit_gains": (per_unit[var] / max(s_w, 1)).tolist(),
-                           "kept": kept}
-            if kept:
-                kept_units += [dataclasses.replace(u, information_gain=float(h[k] - h[k + 1]))
-                               for k, u in enumerate(units[var])]
-        entropy[var] = {"markov": float(h[0]), "final": float(h[-1] if kept else h[0])}
-    kept_ids = {u.id for u in kept_units}
-    graph_vars = [dataclasses.replace(v, parents=tuple(p for p in v.parents if p not in by_id or p in kept_ids))
-                  for v in found.variables if v.kind != "memory" or v.id in kept_ids]
-    progress("done", 1.0, f"{len(kept_units)} memory unit(s) on {int(lengths.sum())} steps")
-    return CausalGraph(
+                           "kept": holds}
+            if holds:
+                kept.update({u.id: dataclasses.replace(u, information_gain=float(h[k] - h[k + 1]))
+                             for k, u in enumerate(units[var])})
+        entropy[var] = {"markov": float(h[0]), "final": float(h[-1] if holds else h[0])}
+    graph_vars = [dataclasses.replace(v, parents=tuple(p for p in v.parents if p not in by_id or p in kept))
+                  for v in found.variables if v.kind != "memory" or v.id in kept]
+    progress("done", 1.0, f"{len(kept)} memory unit(s) on {int(lengths.sum())} steps")
+    graph = CausalGraph(
         variables=graph_vars,
-        memory_units=[u for k in found.memory_units for u in kept_units if u.id == k.id],
+        memory_units=[kept[u.id] for u in found.memory_units if u.id in kept],
         conditional_entropy=entropy,
         config=config.to_json(),
         seed=config.seed,
@@ -604,21 +632,7 @@ def discover_npz(
             "heldout_episodes": int(held_out.sum()), "checks": checks,
             "sample_entropy": found.conditional_entropy}},
     )
-
-
-def sample_of(lengths: np.ndarray, config: DiscoveryConfig, options: StreamOptions) -> np.ndarray:
-    """``(L,)`` bool: the episodes :func:`discover_npz` searches on, for episode lengths ``lengths``."""
-    return _sample_episodes(lengths, options.sample_steps, np.random.default_rng([config.seed, 11]))
-
-
-def read_episodes(path: str | Path, episodes: np.ndarray, chunk_steps: int = 100_000) -> Dataset:
-    """The episodes marked in the ``(L,)`` bool ``episodes`` of the NPZ at ``path``, read in chunks."""
-    chunks = NpzChunks(path, chunk_steps)
-    if episodes.shape != chunks.episode_lengths.shape or not episodes.any():
-        raise DatasetError("expected a non-empty mask with one entry per episode", field="episodes")
-    pieces = [chunk.subset(np.flatnonzero(episodes[first:end]))
-              for (first, end), chunk in zip(chunks.episode_ranges(), chunks, strict=True) if episodes[first:end].any()]
-    return _concatenate(pieces)
+    return graph, sample
 
 
 def _sample_episodes(lengths: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:
@@ -650,27 +664,6 @@ def _concatenate(pieces: list[Dataset]) -> Dataset:
                    {a.name: np.concatenate([p.observations[a.name] for p in pieces]) for a in first.attributes},
                    np.concatenate([p.actions for p in pieces]), np.concatenate([p.rewards for p in pieces]),
                    np.concatenate([p.episode_lengths for p in pieces]))
-
-
-def _stream_coding(summaries: dict[str, _ValueSummary], action: _ValueSummary | None, reward: _ValueSummary,
-                   sample: Dataset, found: CausalGraph, config: DiscoveryConfig) -> tuple[StreamCoding, str]:
-    """Exact cells from the full-data summaries when the data is gridded (or ``bins`` is fixed);
-    otherwise the cells discovery derived from the sample."""
-    try:
-        discretizers = {name: s.discretizer(config.bins, name) for name, s in summaries.items()}
-        if action is not None:
-            discretizers[ACTION] = action.discretizer(config.bins, ACTION)
-        kind = "all data"
-    except ConfigError:
-        discretizers = {a.name: Discretizer.fit(sample.observations[a.name], config.bins) for a in sample.attributes}
-        if action is not None:
-            discretizers[ACTION] = Discretizer.fit(sample.actions, config.bins)
-        kind = "sample"
-    values = reward.distinct[0]
-    if values is not None:
-        return StreamCoding(discretizers, values, None), kind
-    lo, hi = float(reward.lo[0]), float(reward.hi[0])  # type: ignore[index]
-    return StreamCoding(discretizers, None, Discretizer.fit(np.array([lo, hi]), config.reward_bins)), kind
 
 
 def _chunk_columns(

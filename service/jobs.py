@@ -336,19 +336,17 @@ def _discover(storage: Storage, job: JobRecord, progress: JobProgress) -> Outcom
 
 def _discover_stream(storage: Storage, record: Any, config: Any, progress: JobProgress) -> tuple[Any, Any]:
     """Discovery over the stored file in chunks; returns the graph and the sample the DBN is fitted on."""
-    from model.streaming import NpzChunks, StreamOptions, discover_npz, read_episodes, sample_of
+    from model.streaming import StreamOptions, discover_npz_with_sample
     from service.ray_mapper import current_mapper
 
     path = storage.dataset_path(record.id)
     options = StreamOptions()
     progress("loading", 0.0, f"dataset {record.id}: {record.n_steps} steps, read in chunks of {options.chunk_steps}")
     mapper = current_mapper()
-    graph = discover_npz(path, config, options, progress.span(0.02, 0.45), mapper=mapper)
+    graph, sample = discover_npz_with_sample(path, config, options, progress.span(0.02, 0.5), mapper=mapper)
     if graph.dataset_sha256 != record.sha256:
         raise StorageError(f"dataset file of {record.id} does not match its recorded content hash")
-    progress("loading", 0.46, "reading the sample of episodes the DBN is fitted on")
-    sample = read_episodes(path, sample_of(NpzChunks(path).episode_lengths, config, options), options.chunk_steps)
-    return graph, sample
+    return graph, sample  # the DBN is fitted on the sample discovery searched
 
 
 def _metrics(model: Any, dataset: Any, fit_config: Any) -> dict[str, Any]:
