@@ -1,4 +1,7 @@
-"""latchgraph on an existing Ray cluster of two nodes (``ray.cluster_utils.Cluster``: two raylets on this
+"""Runs before test_ray.py (file order): after an in-process ray.init and shutdown in the same pytest
+process, the Ray Client server of this module's cluster failed to start in one checkout (not understood).
+
+latchgraph on an existing Ray cluster of two nodes (``ray.cluster_utils.Cluster``: two raylets on this
 machine), reached as a deployment would reach it: the server over Ray Client (``ray://``), the test itself
 as a second client. Discovery's searches run on both nodes, and a discover job gives the local graph."""
 
