@@ -585,12 +585,42 @@ def _explain_variable(task: VariableTask, report: Callable[[float, str], None]) 
                                      candidates_of_parents, ctx.fit_steps, ctx.val_steps, config, fixed=fixed)
         if set(reselected) != set(markov):
             log += [dict(entry, superseded=True) for entry in rounds]
+            first_units = [unit for unit, _ in found]
             markov = reselected
-            h_markov = _whole_entropy(ctx.estimator, feats.targets[var], [feats.parents[p] for p in markov],
-                                      config.seed)
+            base = [feats.parents[p] for p in markov]
+            h_markov = _whole_entropy(ctx.estimator, feats.targets[var], base, config.seed)
             found, h_final, rounds = _search_variable(ctx, var, task.v_index, markov, 0, span(0.6, 1.0))
+            # The new parents were chosen *given* the first units. The search with them can
+            # fail the guard for the same units (finer parent cells leave sparser held-out
+            # counts): then keep the first units under the new parents, unless what the new
+            # search accepted predicts the held-out episodes at least as well.
+            research_gain, stderr = _heldout_gain(
+                ctx.dataset, ctx.estimator, feats.targets[var], base + fixed, base + [c for _, c in found],
+                ctx.fit_steps, ctx.val_steps, config.seed)
+            keep_first = research_gain < 0
+            rounds.append({"target": var, "markov_parents": list(markov), "kept_first_units": keep_first,
+                           "research_heldout_gain": research_gain, "research_heldout_stderr": stderr})
+            if keep_first:
+                found, h_final = _restate_units(ctx, var, base, list(zip(first_units, fixed, strict=True)))
     log += rounds
     return VariableResult(tuple(markov), h_markov, [unit for unit, _ in found], h_final if found else h_markov, log)
+
+
+def _restate_units(
+    ctx: _SearchContext, var: str, base: list[ParentColumn], units: list[tuple[MemoryUnit, ParentColumn]],
+) -> tuple[list[tuple[MemoryUnit, ParentColumn]], float]:
+    """``units`` added one by one to the ``base`` parents: each with its information gain over the
+    base and the units before it (as :func:`_search_variable` reports them), and the final H(X | pa(X))."""
+    x, seed = ctx.feats.targets[var], ctx.config.seed
+    h = _whole_entropy(ctx.estimator, x, base, seed)
+    columns = list(base)
+    restated = []
+    for unit, column in units:
+        columns.append(column)
+        h_after = _whole_entropy(ctx.estimator, x, columns, seed)
+        restated.append((dataclasses.replace(unit, information_gain=float(h - h_after)), column))
+        h = h_after
+    return restated, h
 
 
 def _search_variable(

@@ -59,3 +59,25 @@ def test_tire_discovery_finds_the_four_nuts() -> None:
         assert distances[nearest] < 0.25 * pitch and unit.radius < pitch
         matched.add(nearest)
     assert matched == {0, 1, 2, 3}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("layout", "seed"), [(0, 2), (4, 1)])
+def test_a_unit_found_before_the_parents_changed_is_kept_when_the_new_search_rejects_it(layout, seed) -> None:
+    """150 painting episodes where the first search (parents: the action) validates the bucket unit,
+    the parents re-selected given it add the brush, and the search with the finer parent cells
+    rejects the same unit (too few held-out counts). The first unit stays, under the new parents."""
+    ds = collect_dataset("painting", 150, layout, seed=seed)
+    graph = discover(ds, DiscoveryConfig(seed=seed))
+    rounds = graph.diagnostics["rounds"]
+    assert any(r.get("accepted") and r.get("superseded") for r in rounds)  # the first search's unit
+    assert not any(r.get("accepted") and not r.get("superseded") for r in rounds)  # the second rejected it
+    (decision,) = [r for r in rounds if "kept_first_units" in r]
+    assert decision["kept_first_units"] and decision["research_heldout_gain"] < 0
+    bucket = TASKS["painting"].layouts[layout].spec.bucket  # type: ignore[union-attr]
+    (centre,), pitch = _cell_centres("painting", layout, [bucket])
+    (unit,) = graph.memory_units
+    assert np.linalg.norm(np.array(unit.center) - centre) < 0.25 * pitch
+    assert set(graph.parents("reward")) == {"action", "brush", unit.id}
+    assert 0 < unit.information_gain
+    assert graph.conditional_entropy["reward"]["final"] < graph.conditional_entropy["reward"]["markov"]
