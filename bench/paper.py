@@ -86,6 +86,10 @@ class PaperConfig:
     cem_iterations: int = 3
     weightings: tuple[float, ...] = (0.0, 0.5, 1.0)
     """Reward-weighting exponents tried per baseline and cell (the best on its own early-stopping episodes wins)."""
+    selection: str = "average_precision"
+    """What "best" means: ``average_precision``, ``macro_f1`` or ``planning`` (``Setup.selection``)."""
+    validation_episodes: int = 20
+    """Simulator episodes planned per candidate weighting with ``selection = planning``."""
     oracle: bool = True
     proposed_cem: bool = True
     modelfree_max_steps: int | None = None
@@ -110,7 +114,8 @@ def setup_of(config: PaperConfig) -> Any:
     cem = CEMConfig(horizon=config.cem_horizon, samples=config.cem_samples, iterations=config.cem_iterations,
                     elites=max(1, min(25, config.cem_samples // 8)))
     return Setup(test_episodes=config.test_episodes, held_out_episodes=config.held_out_episodes,
-                 max_epochs=config.max_epochs, cem=cem, weightings=config.weightings, oracle=config.oracle,
+                 max_epochs=config.max_epochs, cem=cem, weightings=config.weightings, selection=config.selection,
+                 validation_episodes=config.validation_episodes, oracle=config.oracle,
                  proposed_cem=config.proposed_cem, ppo=config.ppo, a2c=config.a2c)
 
 
@@ -381,6 +386,10 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     parser.add_argument("--cem-samples", type=int, default=None)
     parser.add_argument("--cem-iterations", type=int, default=None)
     parser.add_argument("--weightings", nargs="+", type=float, default=None)
+    parser.add_argument("--selection", choices=("average_precision", "macro_f1", "planning"), default=None,
+                        help="what picks a baseline's reward weighting (default average_precision)")
+    parser.add_argument("--validation-episodes", type=int, default=None,
+                        help="simulator episodes planned per candidate weighting with --selection planning")
     parser.add_argument("--modelfree-max-steps", type=int, default=None)
     parser.add_argument("--no-proposed-cem", action="store_true",
                         help="plan the proposed method with value iteration only (not also with CEM)")
@@ -392,7 +401,9 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
         "tasks": args.tasks, "layouts": args.layouts, "sizes": args.sizes, "seeds": args.seeds,
         "methods": args.methods, "test_episodes": args.test_episodes, "held_out_episodes": args.held_out_episodes,
         "max_epochs": args.max_epochs, "cem_samples": args.cem_samples, "cem_iterations": args.cem_iterations,
-        "weightings": args.weightings, "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
+        "weightings": args.weightings, "selection": args.selection,
+        "validation_episodes": args.validation_episodes,
+        "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
     for k in ("tasks", "layouts", "sizes", "seeds", "methods", "weightings"):
         if k in overrides:
             overrides[k] = tuple(overrides[k])
@@ -404,13 +415,17 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     return config, out, args.plots, max(1, workers)
 
 
+LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20}
+"""Options added since the first runs, with the value those runs used (their config.json lacks them)."""
+
+
 def check_directory(config: PaperConfig, out: Path) -> None:
     """``out`` holds results of ``config`` only: record it there, or refuse a different one."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "config.json"
     doc = json.loads(json.dumps(config.to_json()))
     if path.exists():
-        old = json.loads(path.read_text())
+        old = {**LEGACY_DEFAULTS, **json.loads(path.read_text())}
         if old != doc:
             changed = sorted(k for k in set(old) | set(doc) if old.get(k) != doc.get(k))
             raise SystemExit(f"{out} holds results of another configuration (differs in {', '.join(changed)}); "

@@ -6,6 +6,7 @@ atomically, so an interrupted run resumes by skipping the files that exist.
 * :func:`reward_table` -- recall / precision of the most probable reward value per step
   (``model.metrics.recall_precision``), every value of ``values`` reported.
 * :func:`success_summary` -- the success rate of test episodes.
+* :func:`macro_f1`, :func:`average_precision` -- scores that choose a baseline's reward weighting.
 * :func:`curves` -- success vs training steps: per ``(task, method variant, size)`` the mean
   over layouts within a seed, then mean and standard deviation over seeds.
 * :func:`first_reaching` -- the smallest data size whose mean success reaches a threshold.
@@ -60,6 +61,29 @@ def macro_f1(table: Mapping[str, Mapping[str, Any]]) -> float:
         p, r = row["precision"], row["recall"]
         scores.append(0.0 if not p or not r else 2 * p * r / (p + r))
     return float(np.mean(scores)) if scores else 0.0
+
+
+def average_precision(scores: np.ndarray, positive: np.ndarray) -> float | None:
+    """Area under the precision-recall curve of ranking steps by ``scores (N,)`` for ``positive (N,)``
+    (bool): the sum over score thresholds of precision times the rise in recall, steps with equal
+    scores entering together (scikit-learn's ``average_precision_score``). ``None`` with no positive.
+
+    A threshold-free score of a reward model for a planner that ranks plans by expected reward:
+    it asks whether the rewarded steps get the highest probabilities, not whether they pass 1/2."""
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    y = np.asarray(positive, dtype=bool).reshape(-1)
+    if s.shape != y.shape:
+        raise ValueError(f"{s.size} scores but {y.size} labels")
+    n_positive = int(y.sum())
+    if n_positive == 0:
+        return None
+    order = np.argsort(-s, kind="stable")
+    s, y = s[order], y[order]
+    last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]  # one threshold per distinct score
+    hits = np.cumsum(y)[last_of_tie]
+    precision = hits / (last_of_tie + 1)
+    recall = hits / n_positive
+    return float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
 
 
 # -- the store -------------------------------------------------------------------------------------

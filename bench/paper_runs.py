@@ -3,8 +3,9 @@
 * :func:`run_proposed` -- discover memory units, fit the DBN, plan by value iteration (as
   ``service/demo.py``); optionally also through the CEM planner the baselines use.
 * :func:`run_baseline` -- train a world-model baseline (``model.baselines``) for each
-  candidate reward weighting, keep the one with the best reward macro-F1 on its own
-  early-stopping episodes, plan with batched CEM, with and without the optimal path seeded.
+  candidate reward weighting, keep the one whose reward probabilities rank its own
+  early-stopping episodes' rewarded steps best (average precision; macro-F1 of the most
+  probable value in the first runs), plan with batched CEM, with and without the optimal path seeded.
 * :func:`run_modelfree` -- RecurrentPPO (LSTM) or A2C in the MuJoCo task, evaluated at the
   step counts of the data sizes (one training run per task, layout and seed).
 
@@ -14,16 +15,17 @@ same seed (:func:`start_cells`), so every method meets the same start cells.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from bench.paper_metrics import macro_f1, predicted_values, reward_table, success_summary
+from bench.paper_metrics import average_precision, macro_f1, predicted_values, reward_table, success_summary
 from model.baselines import BatchCEM, make_config, train_baseline
 from model.baselines.common import SequenceWorldModel
 from model.data import Dataset, load_dataset, save_dataset
@@ -51,6 +53,13 @@ class Setup:
     """The sampling planner of every world model (its seed is replaced by the cell's)."""
     weightings: tuple[float, ...]
     """Reward-weighting exponents tried for each baseline (``TrainConfig.reward_weighting``)."""
+    selection: str = "average_precision"
+    """What picks a baseline's weighting: on its early-stopping episodes, ``average_precision`` of the
+    probability of the highest reward value (a planner ranks plans by expected reward) or
+    ``macro_f1`` of the most probable value (the first runs'); or ``planning``: CEM's success in
+    ``validation_episodes`` simulator episodes of their own seed (ties: average precision)."""
+    validation_episodes: int = 20
+    """Episodes planned per candidate weighting when ``selection`` is ``planning``."""
     oracle: bool = True
     """Also plan with the ground-truth optimal path among the candidates."""
     proposed_cem: bool = True
@@ -62,10 +71,15 @@ class Setup:
     a2c: Mapping[str, Any] = field(default_factory=dict)
     """Overrides of the A2C settings (:func:`a2c_settings`)."""
 
+    def __post_init__(self) -> None:
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}")
+
 
 def seeds_of(seed: int) -> dict[str, int]:
-    """The streams of one benchmark seed: exploration data, held-out episodes, test episodes."""
-    return {"train": seed, "held_out": 100_000 + seed, "test": 200_000 + seed}
+    """The streams of one benchmark seed: exploration data, held-out episodes, test episodes, and the
+    simulator episodes that may choose a baseline's weighting (never the test episodes)."""
+    return {"train": seed, "held_out": 100_000 + seed, "test": 200_000 + seed, "validation": 300_000 + seed}
 
 
 # -- data ------------------------------------------------------------------------------------------
@@ -221,11 +235,24 @@ def run_proposed(task: str, layout: int, train: Dataset, held_out: Dataset, setu
 
 
 # -- the world-model baselines ---------------------------------------------------------------------
+SELECTIONS = ("average_precision", "macro_f1", "planning")
+
+
+def selection_scores(probs: np.ndarray, support: Sequence[float], rewards: np.ndarray) -> dict[str, float | None]:
+    """Both scores a weighting can be chosen by, on one set of steps (``probs (N, K)`` over ``support``)."""
+    top = int(np.argmax(np.asarray(support)))
+    return {
+        "macro_f1": macro_f1(reward_table(rewards, predicted_values(probs, support), REWARD_VALUES)),
+        "average_precision": average_precision(probs[:, top], np.isclose(rewards, support[top])),
+    }
+
+
 def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Dataset, setup: Setup,
                  seed: int) -> dict:
-    """Train ``name`` per candidate weighting, keep the best on its early-stopping episodes, test it."""
+    """Train ``name`` per candidate weighting, keep the best (``setup.selection``) on its early-stopping
+    episodes (the first on ties), test it."""
     trials = []
-    best: tuple[float, SequenceWorldModel] | None = None
+    best: tuple[tuple[float, ...], SequenceWorldModel] | None = None
     for q in setup.weightings:
         config = make_config(name, max_epochs=setup.max_epochs, reward_weighting=q)
         t = time.perf_counter()
@@ -234,9 +261,17 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
         _, val_idx = split_episodes(train.n_episodes, config.validation_fraction, seed)
         check = train.subset(val_idx) if val_idx.size else train
         probs, _ = model.predict_dataset(check)
-        score = macro_f1(reward_table(check.rewards, predicted_values(probs, model.reward_support), REWARD_VALUES))
-        trials.append({"reward_weighting": q, "validation_macro_f1": score, "train_seconds": seconds,
-                       "epochs": model.report.epochs if model.report else None,
+        scores: dict[str, float | None] = dict(selection_scores(probs, model.reward_support, check.rewards))
+        trial: dict[str, Any] = {"reward_weighting": q}
+        if setup.selection == "planning":
+            planned = cem_success(model, task, layout, replace(setup, test_episodes=setup.validation_episodes),
+                                  seed, seeds_of(seed)["validation"], False)
+            scores["planning"] = planned["rate"]
+            trial["validation_planning_seconds"] = planned["seconds"]
+        order = ("planning", "average_precision") if setup.selection == "planning" else (setup.selection,)
+        score = tuple(-math.inf if scores[k] is None else float(scores[k]) for k in order)  # type: ignore[arg-type]
+        trials.append({**trial, **{f"validation_{k}": v for k, v in scores.items()},
+                       "train_seconds": seconds, "epochs": model.report.epochs if model.report else None,
                        "best_epoch": model.report.best_epoch if model.report else None})
         if best is None or score > best[0]:
             best = (score, model)

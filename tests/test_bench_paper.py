@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -19,6 +20,7 @@ from bench import paper_runs as runs  # noqa: E402
 from bench.paper_metrics import (  # noqa: E402
     CellKey,
     CellStore,
+    average_precision,
     curves,
     first_reaching,
     macro_f1,
@@ -46,6 +48,32 @@ def test_recall_precision_of_a_confusion_counted_by_hand() -> None:
     # F1: reward 1 -> 2 (1/2)(2/3) / (7/6) = 4/7; reward 0 -> 2 (3/4)(3/5) / (27/20) = 2/3
     assert macro_f1(table) == pytest.approx((4 / 7 + 2 / 3) / 2)
     assert macro_f1(never) == pytest.approx((0 + 2 * (5 / 8) / (1 + 5 / 8)) / 2)
+
+
+def test_average_precision_by_hand_and_against_brute_force() -> None:
+    # ranks 1..4 hold positive, negative, positive, negative:
+    # precision at the two hits 1/1 and 2/3, each a rise of 1/2 in recall
+    assert average_precision(np.array([0.9, 0.8, 0.7, 0.6]), np.array([1, 0, 1, 0])) == pytest.approx(5 / 6)
+    # a tie enters as one threshold: precision 1/2 at recall 1
+    assert average_precision(np.array([0.5, 0.5]), np.array([1, 0])) == pytest.approx(0.5)
+    assert average_precision(np.array([0.5, 0.5]), np.array([0, 1])) == pytest.approx(0.5)
+    assert average_precision(np.array([0.2, 0.1]), np.array([1, 0])) == 1.0
+    assert average_precision(np.array([0.2, 0.1]), np.array([0, 0])) is None
+    with pytest.raises(ValueError):
+        average_precision(np.zeros(3), np.zeros(2))
+    rng = np.random.default_rng(0)
+    for _ in range(20):  # brute force: every distinct score as a threshold
+        scores = rng.integers(0, 6, size=30).astype(float)
+        positive = rng.random(30) < 0.3
+        if not positive.any():
+            continue
+        total, previous_recall = 0.0, 0.0
+        for threshold in sorted(set(scores), reverse=True):
+            chosen = scores >= threshold
+            recall = (chosen & positive).sum() / positive.sum()
+            total += (recall - previous_recall) * (chosen & positive).sum() / chosen.sum()
+            previous_recall = recall
+        assert average_precision(scores, positive) == pytest.approx(total)
 
 
 def test_predicted_values_take_the_most_probable_reward() -> None:
@@ -144,11 +172,81 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert Path(written[0]).read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.parametrize(("selection", "chosen"), [("average_precision", 1.0), ("macro_f1", 0.0), ("planning", 0.0)])
+def test_a_baseline_weighting_is_chosen_by_the_selection_score(selection, chosen, monkeypatch) -> None:
+    """Stand-in models on the early-stopping episodes (P rewarded steps, N others). q = 0 never puts
+    reward 1 above 1/2 and ranks one rewarded step first, the rest tied with every other step:
+    macro-F1 N / (2N + P), average precision 1/P + (P - 1)/(N + P). q = 1 ranks every rewarded
+    step first but puts 1 above 1/2 everywhere: macro-F1 P / (N + 2P), average precision 1.
+    Planned in the simulator (a stand-in planner), q = 0 succeeds more often."""
+    data = generate(GridTask.painting(), 40, seed=0)
+    config = runs.make_config("gru", max_epochs=1)
+    _, val_idx = runs.split_episodes(data.n_episodes, config.validation_fraction, 0)
+    rewards = data.subset(val_idx).rewards
+    n_pos, n_neg = int((rewards == 1).sum()), int((rewards != 1).sum())
+    assert n_pos >= 2 and n_neg > n_pos
+
+    class StandIn:
+        reward_support = [0.0, 1.0]
+        report = None
+
+        def __init__(self, q: float) -> None:
+            self.config = runs.make_config("gru", max_epochs=1, reward_weighting=q)
+
+        def predict_dataset(self, ds: Any) -> tuple[np.ndarray, None]:
+            positive = ds.rewards == 1.0
+            if self.config.reward_weighting == 0.0:
+                p1 = np.full(positive.size, 0.1)
+                p1[np.flatnonzero(positive)[0]] = 0.3
+            else:
+                p1 = np.where(positive, 0.95, 0.6)
+            return np.stack([1 - p1, p1], axis=1), None
+
+    monkeypatch.setattr(runs, "train_baseline", lambda name, train, cfg, seed: StandIn(cfg.reward_weighting))
+    planned: list[tuple[float, int, int]] = []
+
+    def planner(model, task, layout, setup, seed, episode_seed, oracle):
+        planned.append((model.config.reward_weighting, setup.test_episodes, episode_seed))
+        return {"rate": 0.5 if model.config.reward_weighting == 0.0 else 0.25, "seconds": 0.0}
+
+    monkeypatch.setattr(runs, "cem_success", planner)
+    setup = runs.Setup(test_episodes=7, held_out_episodes=1, max_epochs=1, cem=paper.CEMConfig(),
+                       weightings=(0.0, 1.0), selection=selection, validation_episodes=3, oracle=False)
+    result = runs.run_baseline("gru", "painting", 0, data, data, setup, 0)
+    trials = {t["reward_weighting"]: t for t in result["details"]["trials"]}
+    validation_seed, test_seed = runs.seeds_of(0)["validation"], runs.seeds_of(0)["test"]
+    if selection == "planning":  # each candidate planned on 3 validation episodes, then the chosen one tested
+        assert planned == [(0.0, 3, validation_seed), (1.0, 3, validation_seed), (0.0, 7, test_seed)]
+        assert (trials[0.0]["validation_planning"], trials[1.0]["validation_planning"]) == (0.5, 0.25)
+    else:
+        assert planned == [(chosen, 7, test_seed)]
+    assert trials[0.0]["validation_macro_f1"] == pytest.approx(n_neg / (2 * n_neg + n_pos))
+    assert trials[1.0]["validation_macro_f1"] == pytest.approx(n_pos / (n_neg + 2 * n_pos))
+    assert trials[0.0]["validation_average_precision"] == pytest.approx(1 / n_pos + (n_pos - 1) / (n_neg + n_pos))
+    assert trials[1.0]["validation_average_precision"] == 1.0
+    assert result["details"]["config"]["reward_weighting"] == chosen
+
+
+def test_an_unknown_selection_is_refused() -> None:
+    with pytest.raises(ValueError, match="selection must be one of"):
+        runs.Setup(test_episodes=1, held_out_episodes=1, max_epochs=1, cem=paper.CEMConfig(), weightings=(1.0,),
+                   selection="best")
+
+
 def test_a_directory_keeps_one_configuration(tmp_path: Path) -> None:
     paper.check_directory(paper.QUICK, tmp_path)
     paper.check_directory(paper.QUICK, tmp_path)
     assert json.loads((tmp_path / "config.json").read_text())["sizes"] == list(paper.QUICK.sizes)
     with pytest.raises(SystemExit, match="another configuration"):
+        paper.check_directory(paper.FULL, tmp_path)
+
+
+def test_a_directory_of_the_first_runs_resumes_with_their_selection(tmp_path: Path) -> None:
+    doc = paper.FULL.to_json()
+    del doc["selection"]  # written before the option existed: those runs chose by macro-F1
+    (tmp_path / "config.json").write_text(json.dumps(doc))
+    paper.check_directory(dataclasses.replace(paper.FULL, selection="macro_f1"), tmp_path)
+    with pytest.raises(SystemExit, match="differs in selection"):
         paper.check_directory(paper.FULL, tmp_path)
 
 
