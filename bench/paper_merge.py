@@ -1,11 +1,12 @@
-"""Merge runs of ``bench/paper.py`` that differ only in their sizes into one aggregate.
+"""Merge runs of ``bench/paper.py`` that differ only in their grid (tasks, sizes, seeds, methods) into one aggregate.
 
     .venv/bin/python bench/paper_merge.py --out bench/results/paper-proposed \\
         bench/results/paper-proposed-full bench/results/paper-proposed-painting300 bench/results/paper-proposed-tire1000
 
-Copies every cell into ``--out``/cells, writes its ``config.json`` (the runs' configuration with
-the union of their sizes and tasks), then ``<out>.json`` and ``<out>.md`` and the plots
-``docs/img/results_<name>_<task>.png`` exactly as ``bench/paper.py`` aggregates a run.
+Copies every cell (of ``--methods`` only, if given) into ``--out``/cells, writes its
+``config.json`` (the runs' configuration with the union of their grids), then ``<out>.json`` and
+``<out>.md`` and the plots ``docs/img/results_<name>_<task>.png`` exactly as ``bench/paper.py``
+aggregates a run. The aggregate counts the cells the union grid expects and those found.
 """
 
 from __future__ import annotations
@@ -21,18 +22,19 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import FULL, PaperConfig, aggregate, markdown, plot  # noqa: E402
+from bench.paper import FULL, LEGACY_DEFAULTS, METHODS, PaperConfig, aggregate, markdown, plot  # noqa: E402
 
-MAY_DIFFER = ("sizes", "tasks")
+MAY_DIFFER = ("sizes", "tasks", "seeds", "methods")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run directories of bench/paper.py")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--plots", type=Path, default=REPO / "docs" / "img")
-    args = parser.parse_args()
-    configs = [json.loads((run / "config.json").read_text()) for run in args.runs]
+    parser.add_argument("--methods", nargs="+", default=None, help="merge only these methods' cells")
+    args = parser.parse_args(argv)
+    configs = [{**LEGACY_DEFAULTS, **json.loads((run / "config.json").read_text())} for run in args.runs]
     for run, doc in zip(args.runs[1:], configs[1:], strict=True):
         differ = sorted(k for k in doc if k not in MAY_DIFFER and doc[k] != configs[0][k])
         if differ:
@@ -40,13 +42,15 @@ def main() -> int:
     merged = dict(configs[0])
     for key in MAY_DIFFER:
         merged[key] = sorted({v for doc in configs for v in doc[key]})
+    merged["methods"] = [m for m in METHODS if m in merged["methods"] and (not args.methods or m in args.methods)]
     known = {f.name for f in fields(PaperConfig)}
     config = replace(FULL, **{k: tuple(v) if isinstance(v, list) else v for k, v in merged.items() if k in known})
     shutil.rmtree(args.out, ignore_errors=True)
     (args.out / "cells").mkdir(parents=True)
     for run in args.runs:
         for cell in (run / "cells").glob("*.json"):
-            shutil.copy(cell, args.out / "cells" / cell.name)
+            if cell.name.split("__")[0] in merged["methods"]:
+                shutil.copy(cell, args.out / "cells" / cell.name)
     (args.out / "config.json").write_text(json.dumps(json.loads(json.dumps(config.to_json())), indent=1))
     summary = aggregate(config, args.out)
     runs = [run.parent / f"{run.name}.json" for run in args.runs]

@@ -250,6 +250,33 @@ def test_a_directory_of_the_first_runs_resumes_with_their_selection(tmp_path: Pa
         paper.check_directory(paper.FULL, tmp_path)
 
 
+def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> None:
+    from bench import paper_merge
+
+    base = dataclasses.replace(paper.FULL, tasks=("painting",), layouts=(0,), sizes=(3,), test_episodes=2)
+    first = dataclasses.replace(base, seeds=(0,), methods=("proposed", "gru"))
+    second = dataclasses.replace(base, seeds=(1,), methods=("gru",))
+    for name, config, rates in (("a", first, {"proposed": 1.0, "gru": 0.5}), ("b", second, {"gru": 0.25})):
+        paper.check_directory(config, tmp_path / name)
+        for method, rate in rates.items():
+            CellStore(tmp_path / name).write(CellKey(method, "painting", 0, 3, config.seeds[0]),
+                                             {**fake_result(300), "success": {"cem": {"rate": rate}}})
+    out = tmp_path / "merged"
+    paper_merge.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out), "--methods", "gru",
+                      "--plots", str(tmp_path / "img")])
+    summary = json.loads((tmp_path / "merged.json").read_text())
+    assert summary["cells"] == {"expected": 2, "found": 2}
+    assert list(summary["curves"]["painting"]) == ["gru+cem"]
+    (point,) = summary["curves"]["painting"]["gru+cem"]
+    assert (point["mean"], point["seeds"]) == (pytest.approx(0.375), 2)
+    assert sorted(p.name for p in (out / "cells").iterdir()) == [
+        "gru__painting__l0__n3__s0.json", "gru__painting__l0__n3__s1.json"]
+    assert json.loads((out / "config.json").read_text())["seeds"] == [0, 1]
+    with pytest.raises(SystemExit, match="not one configuration"):
+        paper.check_directory(dataclasses.replace(base, test_episodes=5, seeds=(2,)), tmp_path / "c")
+        paper_merge.main([str(tmp_path / "a"), str(tmp_path / "c"), "--out", str(tmp_path / "bad")])
+
+
 def test_quick_is_smaller_than_full_in_every_dimension() -> None:
     quick, full = paper.QUICK, paper.FULL
     assert len(quick.layouts) < len(full.layouts) and len(quick.sizes) < len(full.sizes)
