@@ -259,8 +259,12 @@ def markdown(summary: dict[str, Any]) -> str:
                      f" (model-free methods only up to {cfg['modelfree_max_steps']} steps)."
                      if cfg.get("modelfree_max_steps") else "."))
     lines.append("")
-    largest = max(cfg["sizes"])
-    lines.append(f"### Reward recall / precision (held-out random episodes, training size {largest} episodes)")
+    # per task, the largest size any method has a reward table for (merged runs may differ by task)
+    largest = {task: max((int(n) for by_size in summary["reward"].get(task, {}).values() for n in by_size),
+                         default=max(cfg["sizes"])) for task in cfg["tasks"]}
+    sizes_text = ", ".join(f"{t} {n}" for t, n in largest.items()) if len(set(largest.values())) > 1 else (
+        str(next(iter(largest.values()), max(cfg["sizes"]))))
+    lines.append(f"### Reward recall / precision (held-out random episodes, training size {sizes_text} episodes)")
     lines.append("")
     methods = [m for m in cfg["methods"] if m not in MODEL_FREE]
     lines.append("| task, reward | " + " | ".join(LABELS.get(m if m == "proposed" else f"{m}+cem", m).replace(
@@ -271,7 +275,7 @@ def markdown(summary: dict[str, Any]) -> str:
         for v in ("0.0", "1.0"):
             row = [f"{task} r={v[0]}"]
             for m in methods:
-                cell = table.get(m, {}).get(largest, {}).get(v)
+                cell = table.get(m, {}).get(largest[task], {}).get(v)
                 row.append("—" if cell is None else f"{fmt_ratio(cell['recall'])} / {fmt_ratio(cell['precision'])}")
             lines.append("| " + " | ".join(row) + " |")
     lines.append("")

@@ -579,10 +579,14 @@ def _explain_variable(task: VariableTask, report: Callable[[float, str], None]) 
     if found and config.select_parents:
         # The Markov parents were chosen before any memory existed; with the memory in
         # hand a parent can become informative (the brush's position matters once we know
-        # it is loaded). Re-select them given the units, and search again if they changed.
+        # it is loaded). Add parents given the units, and search again if any was added.
+        # None is dropped: with the units fixed the evidence for an old parent can fall
+        # below the threshold (tire, 300 episodes: few steps have all four nuts latched)
+        # although the reward still depends on it, and a needless parent costs little.
         fixed = [column for _, column in found]
         reselected = _select_parents(ctx.dataset, CountsEstimator(), feats.targets[var], feats,
-                                     candidates_of_parents, ctx.fit_steps, ctx.val_steps, config, fixed=fixed)
+                                     candidates_of_parents, ctx.fit_steps, ctx.val_steps, config, fixed=fixed,
+                                     start=markov)
         if set(reselected) != set(markov):
             log += [dict(entry, superseded=True) for entry in rounds]
             first_units = [unit for unit, _ in found]
@@ -705,11 +709,12 @@ def _whole_entropy(estimator: Estimator, x: np.ndarray, columns: list[ParentColu
 
 def _select_parents(
     ds: Dataset, estimator: Estimator, x: np.ndarray, feats: _Features, names: list[str], fit: np.ndarray,
-    val: np.ndarray, config: DiscoveryConfig, fixed: Sequence[ParentColumn] = (),
+    val: np.ndarray, config: DiscoveryConfig, fixed: Sequence[ParentColumn] = (), start: Sequence[str] = (),
 ) -> list[str]:
     """Greedy forward selection of Markov parents: add the parent with the best held-out
-    cross-entropy while its gain is significant. ``fixed`` parents (memory units) are given."""
-    chosen: list[str] = []
+    cross-entropy while its gain is significant. ``fixed`` parents (memory units) are given;
+    the selection starts from the parents in ``start`` (kept)."""
+    chosen = list(start)
     while True:
         current = list(fixed) + [feats.parents[p] for p in chosen]
         if plugin_conditional_entropy(x[fit], group_ids([c.codes[fit] for c in current], fit.shape[0])) <= 1e-12:

@@ -81,3 +81,14 @@ def test_a_unit_found_before_the_parents_changed_is_kept_when_the_new_search_rej
     assert set(graph.parents("reward")) == {"action", "brush", unit.id}
     assert 0 < unit.information_gain
     assert graph.conditional_entropy["reward"]["final"] < graph.conditional_entropy["reward"]["markov"]
+
+
+@pytest.mark.slow
+def test_parents_chosen_before_the_units_are_kept_after_them() -> None:
+    """Tire, 300 episodes, layout 1: the search under (drill, action) finds the four nuts; with
+    them fixed, few steps have all four latched, and a selection from scratch would keep neither
+    the drill nor the action, without which no plan can be made. Re-selection only adds parents."""
+    ds = collect_dataset("tire", 300, 1, seed=1)
+    graph = discover(ds, DiscoveryConfig(seed=1))
+    assert len(graph.memory_units) == 4
+    assert set(graph.parents("reward")) == {"drill", "action", *(u.id for u in graph.memory_units)}
