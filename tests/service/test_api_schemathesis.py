@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 KEY = "schemathesis-key-0001"
 BASE_CONFIG = Path(__file__).with_name("schemathesis.toml")
 
@@ -16,6 +18,12 @@ def test_schemathesis_finds_nothing(start_server, tmp_path, painting_grid, fast_
         dataset = c.upload_dataset(painting_grid)
         job = c.wait_job(c.submit_job(dataset["id"], fast_config)["id"], timeout=300)
         assert job["state"] == "succeeded", job
+        # What the DELETE operations may delete: with the ids above they would delete the resources
+        # every other operation is pointed at, and the stateful phase (which takes fixed ids over
+        # its links) would then see "created resource not found" for a dataset it did not create.
+        expendable = c.upload_dataset(painting_grid.subset(np.arange(60)))
+        expendable_job = c.wait_job(c.submit_job(expendable["id"], fast_config)["id"], timeout=300)
+        assert expendable_job["state"] == "succeeded", expendable_job
     config = tmp_path / "schemathesis.toml"
     config.write_text(BASE_CONFIG.read_text() + f"""
 [parameters]
@@ -23,6 +31,14 @@ def test_schemathesis_finds_nothing(start_server, tmp_path, painting_grid, fast_
 "path.model_id" = "{job['result']['model_id']}"
 "path.job_id" = "{job['id']}"
 "path.task" = "painting"
+
+[[operations]]
+include-name = "DELETE /v1/datasets/{{dataset_id}}"
+parameters = {{ "path.dataset_id" = "{expendable['id']}" }}
+
+[[operations]]
+include-name = "DELETE /v1/models/{{model_id}}"
+parameters = {{ "path.model_id" = "{expendable_job['result']['model_id']}" }}
 """)
     cli = Path(sys.executable).with_name("schemathesis")
     result = subprocess.run(
