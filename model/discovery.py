@@ -550,7 +550,7 @@ class VariableTask:
 @dataclass
 class VariableResult:
     markov: tuple[str, ...]
-    """Markov parents, re-selected given the units found."""
+    """Markov parents, with any added given the units found."""
     entropy_markov: float
     units: list[MemoryUnit]
     """Accepted units, with ids local to this variable (renumbered by :func:`discover`)."""
