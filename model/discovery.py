@@ -612,11 +612,12 @@ def _explain_variable(task: VariableTask, report: Callable[[float, str], None]) 
 
 def _restate_units(
     ctx: _SearchContext, var: str, base: list[ParentColumn], units: list[tuple[MemoryUnit, ParentColumn]],
+    h_base: float | None = None,
 ) -> tuple[list[tuple[MemoryUnit, ParentColumn]], float]:
     """``units`` added one by one to the ``base`` parents: each with its information gain over the
-    base and the units before it (as :func:`_search_variable` reports them), and the final H(X | pa(X))."""
+    base and the units before it, and the final H(X | pa(X)). ``h_base``: H(X | base), if known."""
     x, seed = ctx.feats.targets[var], ctx.config.seed
-    h = _whole_entropy(ctx.estimator, x, base, seed)
+    h = _whole_entropy(ctx.estimator, x, base, seed) if h_base is None else h_base
     columns = list(base)
     restated = []
     for unit, column in units:
@@ -689,12 +690,10 @@ def _search_variable(
             if len(pending) > config.lookahead or best.entropy <= 1e-12:
                 break
             continue
-        for unit, unit_column, unit_entry in pending:
-            h_after = _whole_entropy(estimator, x, accepted_columns + [unit_column], config.seed)
-            accepted.append((dataclasses.replace(unit, information_gain=float(h_all - h_after)), unit_column))
+        restated, h_all = _restate_units(ctx, var, accepted_columns, [(u, c) for u, c, _ in pending], h_all)
+        accepted += restated
+        for _, _, unit_entry in pending:
             unit_entry["accepted"] = True
-            accepted_columns = accepted_columns + [unit_column]
-            h_all = h_after
         pending = []
         if h_all < config.epsilon:
             break
