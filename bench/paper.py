@@ -41,7 +41,15 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from bench.paper_metrics import CellKey, CellStore, curves, first_reaching, fmt_ratio, mean_table  # noqa: E402
+from bench.paper_metrics import (  # noqa: E402
+    SELECTIONS,
+    CellKey,
+    CellStore,
+    curves,
+    first_reaching,
+    fmt_ratio,
+    mean_table,
+)
 from model.baselines import BASELINES  # noqa: E402
 from model.planning import CEMConfig  # noqa: E402
 
@@ -262,8 +270,8 @@ def markdown(summary: dict[str, Any]) -> str:
     # per task, the largest size any method has a reward table for (merged runs may differ by task)
     largest = {task: max((int(n) for by_size in summary["reward"].get(task, {}).values() for n in by_size),
                          default=max(cfg["sizes"])) for task in cfg["tasks"]}
-    sizes_text = ", ".join(f"{t} {n}" for t, n in largest.items()) if len(set(largest.values())) > 1 else (
-        str(next(iter(largest.values()), max(cfg["sizes"]))))
+    distinct = set(largest.values())
+    sizes_text = str(distinct.pop()) if len(distinct) == 1 else ", ".join(f"{t} {n}" for t, n in largest.items())
     lines.append(f"### Reward recall / precision (held-out random episodes, training size {sizes_text} episodes)")
     lines.append("")
     methods = [m for m in cfg["methods"] if m not in MODEL_FREE]
@@ -390,7 +398,7 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     parser.add_argument("--cem-samples", type=int, default=None)
     parser.add_argument("--cem-iterations", type=int, default=None)
     parser.add_argument("--weightings", nargs="+", type=float, default=None)
-    parser.add_argument("--selection", choices=("average_precision", "macro_f1", "planning"), default=None,
+    parser.add_argument("--selection", choices=SELECTIONS, default=None,
                         help="what picks a baseline's reward weighting (default average_precision)")
     parser.add_argument("--validation-episodes", type=int, default=None,
                         help="simulator episodes planned per candidate weighting with --selection planning")

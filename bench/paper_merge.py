@@ -22,7 +22,16 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import FULL, LEGACY_DEFAULTS, METHODS, PaperConfig, aggregate, markdown, plot  # noqa: E402
+from bench.paper import (  # noqa: E402
+    FULL,
+    LEGACY_DEFAULTS,
+    METHODS,
+    PaperConfig,
+    aggregate,
+    check_directory,
+    markdown,
+    plot,
+)
 
 MAY_DIFFER = ("sizes", "tasks", "seeds", "methods")
 
@@ -46,12 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     known = {f.name for f in fields(PaperConfig)}
     config = replace(FULL, **{k: tuple(v) if isinstance(v, list) else v for k, v in merged.items() if k in known})
     shutil.rmtree(args.out, ignore_errors=True)
-    (args.out / "cells").mkdir(parents=True)
+    check_directory(config, args.out)  # writes its config.json as bench/paper.py does
+    (args.out / "cells").mkdir()
     for run in args.runs:
         for cell in (run / "cells").glob("*.json"):
             if cell.name.split("__")[0] in merged["methods"]:
                 shutil.copy(cell, args.out / "cells" / cell.name)
-    (args.out / "config.json").write_text(json.dumps(json.loads(json.dumps(config.to_json())), indent=1))
     summary = aggregate(config, args.out)
     runs = [run.parent / f"{run.name}.json" for run in args.runs]
     summary["machine"] = json.loads(runs[0].read_text())["machine"] if runs[0].exists() else None

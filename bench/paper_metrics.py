@@ -63,6 +63,10 @@ def macro_f1(table: Mapping[str, Mapping[str, Any]]) -> float:
     return float(np.mean(scores)) if scores else 0.0
 
 
+SELECTIONS = ("average_precision", "macro_f1", "planning")
+"""What may choose a baseline's reward weighting (``bench.paper_runs.Setup.selection``)."""
+
+
 def average_precision(scores: np.ndarray, positive: np.ndarray) -> float | None:
     """Area under the precision-recall curve of ranking steps by ``scores (N,)`` for ``positive (N,)``
     (bool): the sum over score thresholds of precision times the rise in recall, steps with equal

@@ -25,7 +25,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from bench.paper_metrics import average_precision, macro_f1, predicted_values, reward_table, success_summary
+from bench.paper_metrics import (
+    SELECTIONS,
+    average_precision,
+    macro_f1,
+    predicted_values,
+    reward_table,
+    success_summary,
+)
 from model.baselines import BatchCEM, make_config, train_baseline
 from model.baselines.common import SequenceWorldModel
 from model.data import Dataset, load_dataset, save_dataset
@@ -235,9 +242,6 @@ def run_proposed(task: str, layout: int, train: Dataset, held_out: Dataset, setu
 
 
 # -- the world-model baselines ---------------------------------------------------------------------
-SELECTIONS = ("average_precision", "macro_f1", "planning")
-
-
 def selection_scores(probs: np.ndarray, support: Sequence[float], rewards: np.ndarray) -> dict[str, float | None]:
     """Both scores a weighting can be chosen by, on one set of steps (``probs (N, K)`` over ``support``)."""
     top = int(np.argmax(np.asarray(support)))
@@ -261,7 +265,7 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
         _, val_idx = split_episodes(train.n_episodes, config.validation_fraction, seed)
         check = train.subset(val_idx) if val_idx.size else train
         probs, _ = model.predict_dataset(check)
-        scores: dict[str, float | None] = dict(selection_scores(probs, model.reward_support, check.rewards))
+        scores = selection_scores(probs, model.reward_support, check.rewards)
         trial: dict[str, Any] = {"reward_weighting": q}
         if setup.selection == "planning":
             planned = cem_success(model, task, layout, replace(setup, test_episodes=setup.validation_episodes),
