@@ -104,6 +104,8 @@ class PaperConfig:
     """Model-free cells beyond this many steps are not run (``None``: all)."""
     ppo: dict[str, Any] = field(default_factory=dict)
     a2c: dict[str, Any] = field(default_factory=dict)
+    discovery: dict[str, Any] = field(default_factory=dict)
+    """Options of the proposed method's discovery (``DiscoveryConfig`` fields; its seed is the cell's)."""
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -124,7 +126,8 @@ def setup_of(config: PaperConfig) -> Any:
     return Setup(test_episodes=config.test_episodes, held_out_episodes=config.held_out_episodes,
                  max_epochs=config.max_epochs, cem=cem, weightings=config.weightings, selection=config.selection,
                  validation_episodes=config.validation_episodes, oracle=config.oracle,
-                 proposed_cem=config.proposed_cem, ppo=config.ppo, a2c=config.a2c)
+                 proposed_cem=config.proposed_cem, ppo=config.ppo, a2c=config.a2c,
+                 discovery=config.discovery)
 
 
 def log(message: str) -> None:
@@ -403,6 +406,8 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     parser.add_argument("--validation-episodes", type=int, default=None,
                         help="simulator episodes planned per candidate weighting with --selection planning")
     parser.add_argument("--modelfree-max-steps", type=int, default=None)
+    parser.add_argument("--discovery", type=json.loads, default=None, metavar="JSON",
+                        help='options of the proposed method\'s discovery, e.g. \'{"guard": "crossfit"}\'')
     parser.add_argument("--no-proposed-cem", action="store_true",
                         help="plan the proposed method with value iteration only (not also with CEM)")
     parser.add_argument("--workers", type=int, default=None,
@@ -414,7 +419,7 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
         "methods": args.methods, "test_episodes": args.test_episodes, "held_out_episodes": args.held_out_episodes,
         "max_epochs": args.max_epochs, "cem_samples": args.cem_samples, "cem_iterations": args.cem_iterations,
         "weightings": args.weightings, "selection": args.selection,
-        "validation_episodes": args.validation_episodes,
+        "validation_episodes": args.validation_episodes, "discovery": args.discovery,
         "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
     for k in ("tasks", "layouts", "sizes", "seeds", "methods", "weightings"):
         if k in overrides:
@@ -422,12 +427,20 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     if args.no_proposed_cem:
         overrides["proposed_cem"] = False
     config = replace(config, **overrides)
+    if config.discovery:
+        from model.discovery import DiscoveryConfig
+        from model.errors import ConfigError
+
+        try:
+            DiscoveryConfig.from_json({**config.discovery, "seed": 0})
+        except ConfigError as exc:
+            parser.error(f"--discovery: {exc}")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
     return config, out, args.plots, max(1, workers)
 
 
-LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20}
+LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}}
 """Options added since the first runs, with the value those runs used (their config.json lacks them)."""
 
 

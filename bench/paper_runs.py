@@ -77,6 +77,8 @@ class Setup:
     """Overrides of the RecurrentPPO settings (:func:`ppo_settings`)."""
     a2c: Mapping[str, Any] = field(default_factory=dict)
     """Overrides of the A2C settings (:func:`a2c_settings`)."""
+    discovery: Mapping[str, Any] = field(default_factory=dict)
+    """Options of the proposed method's :class:`DiscoveryConfig` (the seed is the cell's)."""
 
     def __post_init__(self) -> None:
         if self.selection not in SELECTIONS:
@@ -208,7 +210,7 @@ def run_proposed(task: str, layout: int, train: Dataset, held_out: Dataset, setu
     """Discover, fit, plan by value iteration (and CEM), test; reward recall / precision on ``held_out``."""
     seconds: dict[str, float] = {}
     t = time.perf_counter()
-    graph = discover(train, DiscoveryConfig(seed=seed))
+    graph = discover(train, DiscoveryConfig.from_json({**setup.discovery, "seed": seed}))
     seconds["discover"] = time.perf_counter() - t
     t = time.perf_counter()
     model = fit_dbn(train, graph, FitConfig(max_epochs=setup.max_epochs, seed=seed))

@@ -43,6 +43,7 @@ from model.discretize import Discretizer
 from model.entropy import (
     CountsEstimator,
     Estimator,
+    HeldoutScore,
     ParentColumn,
     TargetModel,
     group_ids,
@@ -88,6 +89,13 @@ class DiscoveryConfig:
     """Choose Markov parents by held-out cross-entropy (False: all attributes and the action)."""
     holdout_fraction: float = 0.3
     """Share of episodes held out to validate each new unit and to select parents."""
+    guard: Literal["holdout", "crossfit"] = "holdout"
+    """How a new unit's held-out gain is measured. ``holdout``: the search sees the fit episodes, the
+    gain is scored on the held-out share. ``crossfit``: the unit is searched on every episode, and the
+    search is repeated on all but one of ``guard_folds`` folds of episodes and scored on that fold, so
+    every episode is held out once (more power on small data, about ``1 + guard_folds`` times the search)."""
+    guard_folds: int = 4
+    """Folds of episodes of the ``crossfit`` guard."""
     restarts: int = 12
     """Random centres (drawn from the attribute's data distribution) per attribute and round."""
     cell_seeds: int = 6
@@ -115,6 +123,8 @@ class DiscoveryConfig:
             ("significance", self.significance >= 0, "must be >= 0"),
             ("parent_significance", self.parent_significance >= 0, "must be >= 0"),
             ("holdout_fraction", 0.0 < self.holdout_fraction < 1.0, "must be in (0, 1)"),
+            ("guard", self.guard in ("holdout", "crossfit"), "must be 'holdout' or 'crossfit'"),
+            ("guard_folds", self.guard_folds >= 2, "must be >= 2"),
             ("restarts", self.restarts >= 0, "must be >= 0"),
             ("cell_seeds", self.cell_seeds >= 0, "must be >= 0"),
             ("iterations", self.iterations >= 0, "must be >= 0"),
@@ -639,6 +649,12 @@ def _search_variable(
     x = feats.targets[var]
     base = [feats.parents[p] for p in markov]
     h_all = _whole_entropy(estimator, x, base, config.seed)
+    crossfit = config.guard == "crossfit"
+    # The cross-fitted guard scores every episode once, so the unit itself may see them all.
+    search_steps = np.arange(x.shape[0]) if crossfit else fit_steps
+    folds = _episode_folds(dataset, config.guard_folds, config.seed) if crossfit else []
+    # Per fold, the columns of the balls found without that fold, aligned with accepted + pending.
+    fold_columns: list[list[ParentColumn]] = [[] for _ in folds]
     accepted: list[tuple[MemoryUnit, ParentColumn]] = []
     log: list[dict[str, Any]] = []
     # Candidates found but not yet validated. A single lug nut explains little on its own;
@@ -649,45 +665,40 @@ def _search_variable(
         report(round_index / max(config.max_parents, 1), f"{var}: searching for memory unit {round_index + 1}")
         accepted_columns = base + [column for _, column in accepted]
         columns = accepted_columns + [column for _, column, _ in pending]
-        target = estimator.prepare(x, columns, fit_steps, rng)
-        if target.steps.size == 0:
+        head = (config.seed, v_index, round_index)
+        ball = _best_ball(ctx, x, columns, search_steps, rng, head, (first_id,))
+        if ball is None:
             break
-        gradient_target = target
-        if target.steps.shape[0] > config.max_search_steps:
-            episode, _ = dataset.step_index()
-            keep_eps = _episodes_covering(episode[target.steps], config.max_search_steps, rng)
-            subset = fit_steps[np.isin(episode[fit_steps], keep_eps)]
-            gradient_target = estimator.prepare(x, columns, subset, rng)
-        # The attributes are searched independently (each with its own seeded generator),
-        # so a mapper may run them in parallel with results identical to a serial run.
-        tasks = [
-            SearchTask(dataset, attr, feats.discretizers[attr], target, gradient_target,
-                       feats.step_rows[fit_steps], config, (config.seed, v_index, round_index, a_index, first_id))
-            for a_index, attr in enumerate(dataset.attribute_names)
-        ]
-        found = [cand for result in ctx.mapper.map(run_search_task, tasks) for cand in result]
-        best = min(found, key=lambda cand: (round(cand.entropy, 12), cand.radius))
-        disc = feats.discretizers[best.attribute]
-        points = dataset.observations[best.attribute] / disc.spacing
-        center, radius = _max_margin_ball(points, best.center, best.radius)
-        candidate = MemoryUnit(f"M{first_id + len(accepted) + len(pending)}", best.attribute,
-                               tuple(float(v) for v in center * disc.spacing), float(radius * disc.spacing), var)
+        candidate = MemoryUnit(f"M{first_id + len(accepted) + len(pending)}", ball.attribute, ball.center,
+                               ball.radius, var)
         column = _memory_column(dataset, candidate, feats.step_rows)
         entry: dict[str, Any] = {
-            "target": var, "round": round_index, "attribute": best.attribute,
-            "center": [float(v) for v in candidate.center], "radius": float(candidate.radius),
-            "fit_gain": float(target.entropy() - best.entropy), "markov_parents": list(markov),
+            "target": var, "round": round_index, "attribute": ball.attribute,
+            "center": list(candidate.center), "radius": candidate.radius,
+            "fit_gain": ball.entropy_before - ball.entropy, "markov_parents": list(markov),
         }
         log.append(entry)
         pending.append((candidate, column, entry))
         # Guard against spurious units: the gain of the pending units must hold on held-out episodes.
-        heldout_gain, stderr = _heldout_gain(
-            dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
-        )
+        if crossfit:
+            for fold, (train, _) in enumerate(folds):
+                fold_rng = np.random.default_rng([config.seed, 29, v_index, round_index, first_id, fold])
+                fold_ball = _best_ball(ctx, x, base + fold_columns[fold], train, fold_rng, head, (first_id, fold + 1))
+                fold_columns[fold].append(_never_column(x.shape[0]) if fold_ball is None else _memory_column(
+                    dataset, MemoryUnit(f"fold{fold}", fold_ball.attribute, fold_ball.center, fold_ball.radius, var),
+                    feats.step_rows))
+            heldout_gain, stderr = _pooled_gain(dataset, [
+                (estimator.heldout(x, base + fold_columns[fold][:len(accepted)], train, test, config.seed),
+                 estimator.heldout(x, base + fold_columns[fold], train, test, config.seed))
+                for fold, (train, test) in enumerate(folds)])
+        else:
+            heldout_gain, stderr = _heldout_gain(
+                dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
+            )
         entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
         if heldout_gain < max(config.min_information_gain, config.significance * stderr):
             entry["accepted"] = False
-            if len(pending) > config.lookahead or best.entropy <= 1e-12:
+            if len(pending) > config.lookahead or ball.entropy <= 1e-12:
                 break
             continue
         restated, h_all = _restate_units(ctx, var, accepted_columns, [(u, c) for u, c, _ in pending], h_all)
@@ -698,6 +709,52 @@ def _search_variable(
         if h_all < config.epsilon:
             break
     return accepted, h_all, log
+
+
+@dataclass
+class _Ball:
+    """The best ball of one round's search, re-centred, in attribute units."""
+
+    attribute: str
+    center: tuple[float, ...]
+    radius: float
+    entropy_before: float
+    """H(X | columns) on the searched steps."""
+    entropy: float
+    """H(X | columns, M(center, radius)) on the searched steps."""
+
+
+def _best_ball(
+    ctx: _SearchContext, x: np.ndarray, columns: list[ParentColumn], steps: np.ndarray, rng: np.random.Generator,
+    seed_head: tuple[int, ...], seed_tail: tuple[int, ...],
+) -> _Ball | None:
+    """Lines 12-23 of Algorithm 1 on ``steps``: candidate balls over every attribute given ``columns``,
+    the best by exact entropy; None when no step is left ambiguous. Attribute a's search is seeded
+    with ``(*seed_head, a, *seed_tail)``."""
+    dataset, config, feats = ctx.dataset, ctx.config, ctx.feats
+    target = ctx.estimator.prepare(x, columns, steps, rng)
+    if target.steps.size == 0:
+        return None
+    gradient_target = target
+    if target.steps.shape[0] > config.max_search_steps:
+        episode, _ = dataset.step_index()
+        keep_eps = _episodes_covering(episode[target.steps], config.max_search_steps, rng)
+        subset = steps[np.isin(episode[steps], keep_eps)]
+        gradient_target = ctx.estimator.prepare(x, columns, subset, rng)
+    # The attributes are searched independently (each with its own seeded generator),
+    # so a mapper may run them in parallel with results identical to a serial run.
+    tasks = [
+        SearchTask(dataset, attr, feats.discretizers[attr], target, gradient_target, feats.step_rows[steps], config,
+                   (*seed_head, a_index, *seed_tail))
+        for a_index, attr in enumerate(dataset.attribute_names)
+    ]
+    found = [cand for result in ctx.mapper.map(run_search_task, tasks) for cand in result]
+    best = min(found, key=lambda cand: (round(cand.entropy, 12), cand.radius))
+    disc = feats.discretizers[best.attribute]
+    points = dataset.observations[best.attribute] / disc.spacing
+    center, radius = _max_margin_ball(points, best.center, best.radius)
+    return _Ball(best.attribute, tuple(float(v) for v in center * disc.spacing), float(radius * disc.spacing),
+                 float(target.entropy()), float(best.entropy))
 
 
 def _whole_entropy(estimator: Estimator, x: np.ndarray, columns: list[ParentColumn], seed: int) -> float:
@@ -735,22 +792,45 @@ def _heldout_gain(
     ds: Dataset, estimator: Estimator, x: np.ndarray, before: list[ParentColumn], after: list[ParentColumn],
     fit: np.ndarray, val: np.ndarray, seed: int,
 ) -> tuple[float, float]:
-    """Held-out drop in cross-entropy from ``before`` to ``after`` parents, and its standard
-    error with steps clustered by episode (steps of one episode are not independent)."""
-    a = estimator.heldout(x, before, fit, val, seed)
-    b = estimator.heldout(x, after, fit, val, seed)
-    diff = a.losses - b.losses
-    total = a.weights.sum()
-    gain = float((a.weights * diff).sum() / total)
+    """Held-out drop in cross-entropy from ``before`` to ``after`` parents, and its standard error."""
+    scores = (estimator.heldout(x, before, fit, val, seed), estimator.heldout(x, after, fit, val, seed))
+    return _pooled_gain(ds, [scores])
+
+
+def _pooled_gain(ds: Dataset, scores: Sequence[tuple[HeldoutScore, HeldoutScore]]) -> tuple[float, float]:
+    """Mean drop in cross-entropy from each pair's first score to its second, pooled over the pairs
+    (disjoint held-out steps, as the folds of the cross-fitted guard), and its standard error with
+    steps clustered by episode (steps of one episode are not independent)."""
+    weights = np.concatenate([a.weights for a, _ in scores])
+    diff = np.concatenate([a.losses - b.losses for a, b in scores])
+    steps = np.concatenate([a.steps for a, _ in scores])
+    total = weights.sum()
+    gain = float((weights * diff).sum() / total)
     episode, _ = ds.step_index()
-    clusters = np.unique(episode[a.steps], return_inverse=True)[1].reshape(-1)
-    residual = np.bincount(clusters, weights=a.weights * (diff - gain))
+    clusters = np.unique(episode[steps], return_inverse=True)[1].reshape(-1)
+    residual = np.bincount(clusters, weights=weights * (diff - gain))
     return gain, float(np.sqrt((residual**2).sum()) / total)
 
 
 def _memory_column(ds: Dataset, unit: MemoryUnit, step_rows: np.ndarray) -> ParentColumn:
     trace = latch_trace(unit.inside(ds.observations[unit.attribute]), ds.obs_offsets)[step_rows].astype(np.int64)
     return ParentColumn(unit.id, trace, trace[:, None].astype(np.float64), discrete=True, memory=True)
+
+
+def _never_column(n_steps: int) -> ParentColumn:
+    """A latch that never fires: a fold's search that found no ambiguous step adds nothing."""
+    trace = np.zeros(n_steps, dtype=np.int64)
+    return ParentColumn("never", trace, trace[:, None].astype(np.float64), discrete=True, memory=True)
+
+
+def _episode_folds(ds: Dataset, k: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(train, test)`` flat step indices of ``k`` folds of episodes (at most one per episode)."""
+    k = min(k, ds.n_episodes)
+    fold_of = np.empty(ds.n_episodes, dtype=np.int64)
+    fold_of[np.random.default_rng([seed, 31]).permutation(ds.n_episodes)] = np.arange(ds.n_episodes) % k
+    episode, _ = ds.step_index()
+    steps = np.arange(ds.n_steps)
+    return [(steps[fold_of[episode] != fold], steps[fold_of[episode] == fold]) for fold in range(k)]
 
 
 def _episodes_covering(step_episodes: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:

@@ -13,6 +13,7 @@ from model.graph import CausalGraph
 from model.synthetic import GridTask, SyntheticOptions, generate
 
 KDE = {"estimator": "kde"}
+CROSSFIT = {"guard": "crossfit"}
 
 
 def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
@@ -23,7 +24,7 @@ def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
     ]
 
 
-@pytest.mark.parametrize("config", [{}, KDE], ids=["counts", "kde"])
+@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT], ids=["counts", "kde", "crossfit"])
 def test_gridded_painting_finds_the_bucket(config) -> None:
     task = GridTask.painting(bucket=(1, 3, 2))
     graph = discover(generate(task, 300, seed=1), DiscoveryConfig(seed=0, **config))
@@ -45,9 +46,10 @@ def test_gridded_painting_counts_explains_the_reward_fully() -> None:
     assert graph.conditional_entropy["tool"]["markov"] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_gridded_tire_finds_one_unit_per_nut() -> None:
+@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+def test_gridded_tire_finds_one_unit_per_nut(config) -> None:
     task = GridTask.tire()
-    graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0))
+    graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0, **config))
     assert len(graph.memory_units) == 4
     assert units_near(graph, task.events) == [1, 1, 1, 1]
     assert all(u.target == "reward" for u in graph.memory_units)
@@ -63,7 +65,8 @@ def test_continuous_noisy_painting(config) -> None:
     assert len(graph.memory_units) == 1
 
 
-@pytest.mark.parametrize("config", [{}, KDE], ids=["counts", "kde"])
+@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT, {**KDE, **CROSSFIT}],
+                         ids=["counts", "kde", "crossfit", "kde-crossfit"])
 def test_pure_noise_reward_gives_no_unit(config) -> None:
     data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise_reward=0.05))
     graph = discover(data, DiscoveryConfig(seed=0, **config))
@@ -71,10 +74,11 @@ def test_pure_noise_reward_gives_no_unit(config) -> None:
     assert graph.memory_units == []  # ... but nothing in the past explains it
 
 
-def test_distractor_neither_creates_units_nor_hides_the_cause() -> None:
+@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+def test_distractor_neither_creates_units_nor_hides_the_cause(config) -> None:
     task = GridTask.painting(bucket=(1, 1, 3))
     data = generate(task, 400, seed=5, options=SyntheticOptions(distractor=True))
-    graph = discover(data, DiscoveryConfig(seed=0))
+    graph = discover(data, DiscoveryConfig(seed=0, **config))
     assert [u.attribute for u in graph.memory_units] == ["tool"]
     assert units_near(graph, task.events) == [1]
     assert "ball" not in graph.parents("reward")
@@ -98,9 +102,74 @@ def test_a_seldom_visited_cause_is_found() -> None:
     assert units_near(paper_only, task.events) == [0]
 
 
-def test_same_data_config_and_seed_give_the_same_graph() -> None:
+def test_the_cross_fitted_guard_finds_the_cause_where_one_held_out_share_is_too_small() -> None:
+    """60 episodes: the held-out share (18 episodes) often holds too few rewarded steps for the
+    bucket's gain to clear the guard; scored on every episode once, it clears it every time."""
+    task = GridTask.painting(bucket=(1, 3, 2))
+    found = {"holdout": 0, "crossfit": 0}
+    for seed in range(10):
+        data = generate(task, 60, seed=500 + seed)
+        for guard in found:
+            graph = discover(data, DiscoveryConfig(seed=seed, guard=guard))  # type: ignore[arg-type]
+            found[guard] += units_near(graph, task.events) == [1] and len(graph.memory_units) == 1
+    assert found["crossfit"] == 10
+    assert found["holdout"] < 10
+
+
+def test_cross_fitted_folds_hold_every_episode_out_once() -> None:
+    from model.discovery import _episode_folds
+
+    data = generate(GridTask.painting(), 11, seed=0)
+    episode, _ = data.step_index()
+    folds = _episode_folds(data, 4, seed=3)
+    assert len(folds) == 4
+    tested = np.concatenate([test for _, test in folds])
+    assert np.array_equal(np.sort(tested), np.arange(data.n_steps))  # each step held out exactly once
+    for train, test in folds:
+        assert not set(episode[train]) & set(episode[test])  # folds split episodes, not steps
+        assert np.array_equal(np.sort(np.concatenate([train, test])), np.arange(data.n_steps))
+    assert sorted(len(set(episode[test])) for _, test in folds) == [2, 3, 3, 3]
+    assert len(_episode_folds(generate(GridTask.painting(), 3, seed=0), 4, seed=3)) == 3  # at most one per episode
+
+
+def test_the_pooled_gain_of_one_split_is_the_held_out_gain() -> None:
+    """The cross-fitted guard's statistic over folds is the held-out guard's over one split: a
+    brute-force per-episode computation of both the mean and its clustered standard error."""
+    from model.discovery import _features, _heldout_gain, _pooled_gain, _split_episodes
+    from model.entropy import CountsEstimator
+
+    data = generate(GridTask.painting(), 40, seed=2)
+    config = DiscoveryConfig()
+    feats = _features(data, config)
+    fit, val = _split_episodes(data, 0.3, np.random.default_rng(0))
+    x, before = feats.targets["reward"], [feats.parents["action"]]
+    after = before + [feats.parents["tool"]]
+    estimator = CountsEstimator()
+    a, b = estimator.heldout(x, before, fit, val, 0), estimator.heldout(x, after, fit, val, 0)
+    gain, stderr = _heldout_gain(data, estimator, x, before, after, fit, val, 0)
+    assert (gain, stderr) == _pooled_gain(data, [(a, b)])
+    # Split the held-out steps in two "folds": pooling them gives the same numbers.
+    half = a.steps.shape[0] // 2
+    from model.entropy import HeldoutScore
+
+    def part(score: HeldoutScore, sl: slice) -> HeldoutScore:
+        return HeldoutScore(score.steps[sl], score.losses[sl], score.weights[sl])
+
+    pooled = _pooled_gain(data, [(part(a, slice(None, half)), part(b, slice(None, half))),
+                                 (part(a, slice(half, None)), part(b, slice(half, None)))])
+    assert pooled == pytest.approx((gain, stderr), rel=1e-12)
+    episode, _ = data.step_index()
+    diff = a.losses - b.losses
+    per_episode = {e: diff[episode[a.steps] == e] for e in np.unique(episode[a.steps])}
+    mean = sum(d.sum() for d in per_episode.values()) / diff.shape[0]
+    se = np.sqrt(sum(((d - mean).sum()) ** 2 for d in per_episode.values())) / diff.shape[0]
+    assert gain == pytest.approx(mean, rel=1e-12) and stderr == pytest.approx(se, rel=1e-12)
+
+
+@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+def test_same_data_config_and_seed_give_the_same_graph(config) -> None:
     data = generate(GridTask.painting(), 200, seed=7, options=SyntheticOptions(noise=0.05))
-    config = DiscoveryConfig(seed=3)
+    config = DiscoveryConfig(seed=3, **config)
     a, b = discover(data, config).to_json(), discover(data, config).to_json()
     assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
     assert a["dataset_sha256"] == data.sha256 and a["seed"] == 3
@@ -134,7 +203,8 @@ def test_graph_document_shape_and_summary() -> None:
 @pytest.mark.parametrize(
     ("options", "field"),
     [({"estimator": "magic"}, "estimator"), ({"holdout_fraction": 1.0}, "holdout_fraction"),
-     ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts")],
+     ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts"), ({"guard": "both"}, "guard"),
+     ({"guard_folds": 1}, "guard_folds")],
 )
 def test_bad_config_is_rejected(options, field) -> None:
     with pytest.raises(ConfigError) as info:
@@ -167,10 +237,11 @@ class _PicklingMapper:
         return [pickle.loads(pickle.dumps(fn(pickle.loads(pickle.dumps(item))))) for item in items]
 
 
-def test_a_distributed_mapper_searches_the_variables_at_once_with_the_serial_result():
+@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+def test_a_distributed_mapper_searches_the_variables_at_once_with_the_serial_result(config):
     # One attribute, two open variables (noisy moves and the delayed reward): one piece per variable.
     data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise=0.1))
-    config = DiscoveryConfig(seed=0)
+    config = DiscoveryConfig(seed=0, **config)
     serial = discover(data, config)
     assert serial.diagnostics["open"] == ["tool", "reward"] and serial.memory_units
     mapper = _PicklingMapper()
