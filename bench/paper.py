@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import time
@@ -469,7 +470,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = aggregate(config, out)
     summary["machine"] = machine()
     summary["run"] = {**counts, "workers": workers, "wall_seconds": time.perf_counter() - started,
-                      "command": " ".join(["python", "bench/paper.py", *(sys.argv[1:] if argv is None else argv)])}
+                      "command": shlex.join(["python", "bench/paper.py", *(sys.argv[1:] if argv is None else argv)])}
     summary["plots"] = plot(summary, lambda task: plots / f"results_{out.name.replace('-', '_')}_{task}.png")
     target = out.parent / f"{out.name}.json"
     target.write_text(json.dumps(summary, indent=1))

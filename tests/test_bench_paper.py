@@ -277,6 +277,26 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
         paper_merge.main([str(tmp_path / "a"), str(tmp_path / "c"), "--out", str(tmp_path / "bad")])
 
 
+def test_discovery_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyPatch) -> None:
+    config, *_ = paper.parse(["--quick", "--discovery", '{"guard": "crossfit", "guard_folds": 3}'])
+    assert config.discovery == {"guard": "crossfit", "guard_folds": 3}
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def discover(train, discovery_config):
+        seen.append(discovery_config)
+        raise Stop
+
+    monkeypatch.setattr(runs, "discover", discover)
+    with pytest.raises(Stop):
+        runs.run_proposed("painting", 0, None, None, paper.setup_of(config), seed=5)  # type: ignore[arg-type]
+    assert (seen[0].guard, seen[0].guard_folds, seen[0].seed) == ("crossfit", 3, 5)
+    with pytest.raises(SystemExit):
+        paper.parse(["--discovery", '{"guard": "sometimes"}'])
+
+
 def test_quick_is_smaller_than_full_in_every_dimension() -> None:
     quick, full = paper.QUICK, paper.FULL
     assert len(quick.layouts) < len(full.layouts) and len(quick.sizes) < len(full.sizes)

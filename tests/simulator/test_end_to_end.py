@@ -92,3 +92,21 @@ def test_parents_chosen_before_the_units_are_kept_after_them() -> None:
     graph = discover(ds, DiscoveryConfig(seed=1))
     assert len(graph.memory_units) == 4
     assert set(graph.parents("reward")) == {"drill", "action", *(u.id for u in graph.memory_units)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("layout", "seed", "episodes"), [(2, 2, 150), (0, 2, 200)])
+def test_the_cross_fitted_guard_keeps_the_bucket_the_held_out_split_rejects(layout, seed, episodes) -> None:
+    """Two of the three painting cells of the paper protocol (five layouts, seeds 0-2, 150 and 200
+    episodes) where the bucket unit failed the held-out guard (at 1.5 and 2.1 standard errors):
+    scored on every episode once, the same search's evidence clears it."""
+    ds = collect_dataset("painting", episodes, layout, seed=seed)
+    assert discover(ds, DiscoveryConfig(seed=seed)).memory_units == []
+    graph = discover(ds, DiscoveryConfig(seed=seed, guard="crossfit"))
+    bucket = TASKS["painting"].layouts[layout].spec.bucket  # type: ignore[union-attr]
+    (centre,), pitch = _cell_centres("painting", layout, [bucket])
+    (unit,) = graph.memory_units
+    assert unit.attribute == "brush" and unit.target == "reward"
+    assert np.linalg.norm(np.array(unit.center) - centre) < 0.25 * pitch
+    (decisive,) = [r for r in graph.diagnostics["rounds"] if r.get("accepted") and not r.get("superseded")]
+    assert decisive["heldout_gain"] > 2.5 * decisive["heldout_stderr"]
