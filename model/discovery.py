@@ -681,16 +681,22 @@ def _search_variable(
         pending.append((candidate, column, entry))
         # Guard against spurious units: the gain of the pending units must hold on held-out episodes.
         if crossfit:
+            fold_balls: list[dict[str, Any] | None] = []
             for fold, (train, _) in enumerate(folds):
                 fold_rng = np.random.default_rng([config.seed, 29, v_index, round_index, first_id, fold])
                 fold_ball = _best_ball(ctx, x, base + fold_columns[fold], train, fold_rng, head, (first_id, fold + 1))
+                fold_balls.append(None if fold_ball is None else {
+                    "attribute": fold_ball.attribute, "center": list(fold_ball.center), "radius": fold_ball.radius})
                 fold_columns[fold].append(_never_column(x.shape[0]) if fold_ball is None else _memory_column(
                     dataset, MemoryUnit(f"fold{fold}", fold_ball.attribute, fold_ball.center, fold_ball.radius, var),
                     feats.step_rows))
-            heldout_gain, stderr = _pooled_gain(dataset, [
+            fold_scores = [
                 (estimator.heldout(x, base + fold_columns[fold][:len(accepted)], train, test, config.seed),
                  estimator.heldout(x, base + fold_columns[fold], train, test, config.seed))
-                for fold, (train, test) in enumerate(folds)])
+                for fold, (train, test) in enumerate(folds)]
+            heldout_gain, stderr = _pooled_gain(dataset, fold_scores)
+            entry["fold_balls"] = fold_balls
+            entry["fold_heldout_gains"] = [_pooled_gain(dataset, [pair])[0] for pair in fold_scores]
         else:
             heldout_gain, stderr = _heldout_gain(
                 dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
