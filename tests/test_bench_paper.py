@@ -349,3 +349,31 @@ def test_the_optimal_path_guide_proposes_the_scripted_path() -> None:
     finally:
         env.close()
     assert step_info["success"] and plan == taken
+
+
+def test_a_figure_puts_runs_of_other_configurations_side_by_side(tmp_path: Path) -> None:
+    from bench import paper_figure
+
+    def run(curves: dict, test_episodes: int) -> dict:
+        return {"config": {"test_episodes": test_episodes}, "curves": {"painting": curves}}
+
+    point = {"size": 3, "steps": 300.0, "mean": 0.5, "std": 0.1, "seeds": 3, "layouts": 5}
+    first = run({"proposed": [point]}, 200)
+    second = run({"gru+cem_oracle": [dict(point, seeds=1)], "gru+cem": [dict(point, seeds=1), dict(point, seeds=2)],
+                  "proposed": [point]}, 50)
+    curves = paper_figure.curves_of([(first, "default"), (second, "")], "painting")
+    assert [c["label"] for c in curves] == [
+        "proposed (VI), default (3 seeds, 200 test ep.)", "proposed (VI) (3 seeds, 50 test ep.)",
+        "GRU (Oh et al.) (1–2 seeds, 50 test ep.)", "GRU (Oh et al.) + optimal path (1 seed, 50 test ep.)"]
+    assert [c["oracle"] for c in curves] == [False, False, False, True]
+    assert len({c["color_key"] for c in curves}) == 3  # a colour per method and run; the optimal path: dashed
+    paths = []
+    for name, doc in (("a.json", first), ("b.json", second)):
+        (tmp_path / name).write_text(json.dumps(doc))
+        paths.append(str(tmp_path / name))
+    out = tmp_path / "img" / "all.png"
+    assert paper_figure.main([f"{paths[0]}=default", paths[1], "--task", "painting", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [c["method"] for c in paper_figure.curves_of([(second, "", ["gru"])], "painting")] == ["gru+cem"] * 2
+    with pytest.raises(SystemExit):
+        paper_figure.main([paths[0], "--task", "tire", "--out", str(out)])
