@@ -37,7 +37,6 @@ def cluster():
     (tmp / "ray").mkdir()
     port = free_port()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("RAY_AUTH_MODE", "disabled")  # inherited by the nodes and the server subprocess
         mp.setenv("RAY_TMPDIR", str(tmp))  # Ray's "current cluster" file goes here, not to /tmp/ray
         nodes = cluster_utils.Cluster(initialize_head=True, head_node_args={
             "num_cpus": 1, "ray_client_server_port": port, "include_dashboard": False})

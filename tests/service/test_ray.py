@@ -33,16 +33,13 @@ pytestmark = pytest.mark.ray
 @pytest.fixture(scope="module")
 def ray_address(tmp_path_factory: pytest.TempPathFactory):
     """A two-CPU Ray instance for this module; the address lets a server subprocess join it."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("RAY_AUTH_MODE", "disabled")  # inherited by the server subprocess
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                 _temp_dir=str(tmp_path_factory.mktemp("ray")))
-        # Functions of this module run in Ray workers, which cannot import it by name.
-        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-        try:
-            yield ray.get_runtime_context().gcs_address
-        finally:
-            ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=str(tmp_path_factory.mktemp("ray")))
+    # Functions of this module run in Ray workers, which cannot import it by name.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        yield ray.get_runtime_context().gcs_address
+    finally:
+        ray.shutdown()
 
 
 @pytest.fixture(scope="module")
