@@ -16,8 +16,10 @@ object store once per :class:`RayMapper` and reused until the mapper is dropped.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -52,8 +54,25 @@ def init_ray(address: str | None = None, *, num_cpus: int | None = None, **optio
     kwargs: dict[str, Any] = {"include_dashboard": False, "ignore_reinit_error": True, **options}
     if num_cpus is not None:  # a connecting driver may not declare resources: only for a new local Ray
         kwargs["num_cpus"] = num_cpus
-    ray.init(address=address, **kwargs)
-    return True
+    attempts = CLIENT_CONNECT_ATTEMPTS if str(address or "").startswith("ray://") else 1
+    for attempt in range(attempts):
+        try:
+            ray.init(address=address, **kwargs)
+            return True
+        except ConnectionAbortedError:  # the Ray Client server could not start this client's server
+            if attempt == attempts - 1:
+                raise
+            with contextlib.suppress(Exception):
+                ray.shutdown()
+            time.sleep(CLIENT_RETRY_SECONDS * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
+CLIENT_CONNECT_ATTEMPTS = 3
+"""Tries to connect to a ``ray://`` address: its server starts a server process per client, and on a
+busy head node that start fails now and then ("Starting Ray client server failed")."""
+CLIENT_RETRY_SECONDS = 2.0
+"""Wait before the second try (twice that before the third)."""
 
 
 def in_ray_worker() -> bool:

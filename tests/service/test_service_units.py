@@ -132,3 +132,41 @@ def test_graph_svg_shows_units_and_what_they_explain():
     assert {"M0 -> reward", "M1 -> reward", "brush -> M0", "M0 -> M0", "action -> reward"} <= edges
     assert len(edges) == sum(len(v.parents) for v in graph.variables)
     assert json.dumps(graph.to_json())  # the document the SVG was drawn from is plain JSON
+
+
+class _FlakyRay:
+    """A stand-in for the ray module whose ``init`` fails as a busy Ray Client server does, ``failures`` times."""
+
+    def __init__(self, failures: int) -> None:
+        self.failures, self.inits, self.shutdowns = failures, [], 0
+
+    def is_initialized(self) -> bool:
+        return False
+
+    def init(self, address=None, **kwargs) -> None:
+        self.inits.append(address)
+        if len(self.inits) <= self.failures:
+            raise ConnectionAbortedError("Initialization failure from server: Starting Ray client server failed")
+
+    def shutdown(self) -> None:
+        self.shutdowns += 1
+
+
+def test_a_ray_client_connection_is_retried_when_its_server_fails_to_start(monkeypatch) -> None:
+    from service import ray_mapper
+
+    monkeypatch.setattr(ray_mapper, "CLIENT_RETRY_SECONDS", 0.0)
+    flaky = _FlakyRay(failures=2)
+    monkeypatch.setattr(ray_mapper, "import_ray", lambda: flaky)
+    assert ray_mapper.init_ray("ray://head:10001") is True
+    assert flaky.inits == ["ray://head:10001"] * 3 and flaky.shutdowns == 2
+    always = _FlakyRay(failures=5)
+    monkeypatch.setattr(ray_mapper, "import_ray", lambda: always)
+    with pytest.raises(ConnectionAbortedError):
+        ray_mapper.init_ray("ray://head:10001")
+    assert len(always.inits) == ray_mapper.CLIENT_CONNECT_ATTEMPTS
+    local = _FlakyRay(failures=1)  # not a Ray Client address: no retry
+    monkeypatch.setattr(ray_mapper, "import_ray", lambda: local)
+    with pytest.raises(ConnectionAbortedError):
+        ray_mapper.init_ray("10.0.0.1:6379")
+    assert local.inits == ["10.0.0.1:6379"]
