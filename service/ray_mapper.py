@@ -55,17 +55,22 @@ def init_ray(address: str | None = None, *, num_cpus: int | None = None, **optio
     if num_cpus is not None:  # a connecting driver may not declare resources: only for a new local Ray
         kwargs["num_cpus"] = num_cpus
     attempts = CLIENT_CONNECT_ATTEMPTS if str(address or "").startswith("ray://") else 1
-    for attempt in range(attempts):
+    attempt = 1
+    while True:
         try:
             ray.init(address=address, **kwargs)
             return True
-        except ConnectionAbortedError:  # the Ray Client server could not start this client's server
-            if attempt == attempts - 1:
-                raise
+        except Exception as error:
+            # A failed Ray Client connect leaves this process in client mode (Ray 2.60: the connect
+            # disconnects its context but not the mode), and a later local ray.init then fails on an
+            # assertion; shutdown() leaves the mode.
             with contextlib.suppress(Exception):
                 ray.shutdown()
-            time.sleep(CLIENT_RETRY_SECONDS * (attempt + 1))
-    raise AssertionError("unreachable")
+            # Only "the head could not start this client's server" is worth another try.
+            if not isinstance(error, ConnectionAbortedError) or attempt >= attempts:
+                raise
+        time.sleep(CLIENT_RETRY_SECONDS * attempt)
+        attempt += 1
 
 
 CLIENT_CONNECT_ATTEMPTS = 3

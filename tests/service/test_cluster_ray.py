@@ -1,5 +1,6 @@
-"""Runs before test_ray.py (file order): after an in-process ray.init and shutdown in the same pytest
-process, the Ray Client server of this module's cluster failed to start in one checkout (not understood).
+"""Runs before test_ray.py (file order). The head node's Ray Client server has failed to start this
+test's client server in CI ("Starting Ray client server failed", cause not known: the logs were not
+kept), so the connection is retried as the service retries it, and a failure prints the server logs.
 
 latchgraph on an existing Ray cluster of two nodes (``ray.cluster_utils.Cluster``: two raylets on this
 machine), reached as a deployment would reach it: the server over Ray Client (``ray://``), the test itself
@@ -24,20 +25,27 @@ from lg_server import ServiceProcess, free_port  # noqa: E402
 from model.discovery import DiscoveryConfig, discover  # noqa: E402
 from model.graph import CausalGraph  # noqa: E402
 from model.synthetic import GridTask, SyntheticOptions, generate  # noqa: E402
-from service.ray_mapper import MAPPER_MIN_STEPS, RayMapper  # noqa: E402
+from service.ray_mapper import MAPPER_MIN_STEPS, RayMapper, init_ray  # noqa: E402
 
 pytestmark = pytest.mark.ray
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    """A head node (1 CPU, Ray Client server) and a worker node (1 CPU); yields the ``ray://`` address."""
-    # Short: Ray's sockets live under it and AF_UNIX paths stop at 107 bytes (pytest's tmp is too deep).
+def cluster_dir():
+    """Ray's temp dir for the cluster: short, since Ray's sockets live under it and AF_UNIX paths stop at
+    107 bytes (pytest's tmp is too deep)."""
     tmp = Path(tempfile.mkdtemp(prefix="lgray", dir="/tmp"))
     (tmp / "ray").mkdir()
+    yield tmp
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def cluster(cluster_dir):
+    """A head node (1 CPU, Ray Client server) and a worker node (1 CPU); yields the ``ray://`` address."""
     port = free_port()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("RAY_TMPDIR", str(tmp))  # Ray's "current cluster" file goes here, not to /tmp/ray
+        mp.setenv("RAY_TMPDIR", str(cluster_dir))  # Ray's "current cluster" file goes here, not to /tmp/ray
         nodes = cluster_utils.Cluster(initialize_head=True, head_node_args={
             "num_cpus": 1, "ray_client_server_port": port, "include_dashboard": False})
         nodes.add_node(num_cpus=1)
@@ -46,13 +54,23 @@ def cluster():
             yield f"ray://127.0.0.1:{port}"
         finally:
             nodes.shutdown()
-            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def client_server_logs(cluster_dir: Path, tail: int = 3000) -> str:
+    """The end of each Ray Client server log of the cluster: why a client's server did not start."""
+    logs = sorted(cluster_dir.glob("**/logs/ray_client_server*"))
+    return "\n".join(f"--- {log.name}\n{log.read_text(errors='replace')[-tail:]}" for log in logs) or "(no logs)"
 
 
 @pytest.fixture(scope="module")
-def client_session(cluster):
-    """This test process as a Ray Client of the cluster (functions of this module pickled by value)."""
-    ray.init(address=cluster, log_to_driver=False)
+def client_session(cluster, cluster_dir):
+    """This test process as a Ray Client of the cluster (functions of this module pickled by value),
+    connected as the service connects (``init_ray``: retried when the head fails to start this
+    client's server, and out of client mode again when every try failed)."""
+    try:
+        init_ray(cluster, log_to_driver=False)
+    except ConnectionAbortedError as error:
+        pytest.fail(f"{error}\n{client_server_logs(cluster_dir)}")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         yield

@@ -7,8 +7,10 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 import sqlite3
 import sys
+import tempfile
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -240,3 +242,33 @@ def test_without_ray_the_ray_executor_says_how_to_install(monkeypatch, tmp_path)
     with pytest.raises(SettingsError, match=r"latchgraph\[ray\]"):
         make_executor(load_settings(data_dir=tmp_path, executor="ray"))
     assert current_mapper(SimpleNamespace(attributes=("a", "b"), n_steps=10**6)) is None
+
+
+_CONNECT_FAILS_THEN_LOCAL = """
+import ray
+from ray._private.client_mode_hook import client_mode_should_convert
+from service.ray_mapper import init_ray
+try:
+    init_ray("ray://127.0.0.1:{port}")
+except ConnectionError:
+    pass
+else:
+    raise SystemExit("connected to a port nobody listens on")
+assert not client_mode_should_convert(), "a failed Ray Client connect left this process in client mode"
+assert init_ray(num_cpus=1, _temp_dir={temp!r}) is True
+assert ray.get(ray.remote(lambda: 42).remote()) == 42
+ray.shutdown()
+print("ok")
+"""
+
+
+def test_a_failed_ray_client_connect_leaves_the_process_able_to_start_ray():
+    # In CI a failed ray:// connect left client mode on, and every later local ray.init in that process
+    # failed on an assertion. A fresh interpreter: client mode is process-wide state.
+    from lg_server import free_port
+
+    env = {**os.environ, "RAY_CLIENT_INITIAL_CONNECTION_TIMEOUT_S": "1", "RAY_CLIENT_MAX_CONNECTION_TIMEOUT_S": "1"}
+    with tempfile.TemporaryDirectory(prefix="lgray", dir="/tmp") as temp:  # short: AF_UNIX paths stop at 107 bytes
+        code = _CONNECT_FAILS_THEN_LOCAL.format(port=free_port(), temp=temp)
+        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]

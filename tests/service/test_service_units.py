@@ -164,9 +164,10 @@ def test_a_ray_client_connection_is_retried_when_its_server_fails_to_start(monke
     monkeypatch.setattr(ray_mapper, "import_ray", lambda: always)
     with pytest.raises(ConnectionAbortedError):
         ray_mapper.init_ray("ray://head:10001")
-    assert len(always.inits) == ray_mapper.CLIENT_CONNECT_ATTEMPTS
+    # every failed try is shut down, the last one too: a failed Ray Client connect leaves client mode on
+    assert len(always.inits) == ray_mapper.CLIENT_CONNECT_ATTEMPTS == always.shutdowns
     local = _FlakyRay(failures=1)  # not a Ray Client address: no retry
     monkeypatch.setattr(ray_mapper, "import_ray", lambda: local)
     with pytest.raises(ConnectionAbortedError):
         ray_mapper.init_ray("10.0.0.1:6379")
-    assert local.inits == ["10.0.0.1:6379"]
+    assert local.inits == ["10.0.0.1:6379"] and local.shutdowns == 1
