@@ -7,8 +7,8 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import sqlite3
+import subprocess
 import sys
 import tempfile
 import time
