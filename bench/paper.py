@@ -341,6 +341,32 @@ def _order(name: str) -> tuple[int, str]:
     return (METHODS.index(base) if base in METHODS else len(METHODS), name)
 
 
+def draw_curve(ax: Any, points: list[dict[str, Any]], *, color: Any, label: str, dashed: bool, bold: bool) -> None:
+    """One method's success rate against training steps (``points``: steps, mean, std), with a ± std band."""
+    x = [q["steps"] for q in points]
+    y = np.array([q["mean"] for q in points])
+    s = np.array([q["std"] for q in points])
+    ax.plot(x, y, marker="o", ms=3, ls="--" if dashed else "-", color=color, label=label, lw=2.6 if bold else 1.4)
+    if any(s > 0):
+        ax.fill_between(x, y - s, y + s, color=color, alpha=0.12)
+
+
+def finish_figure(fig: Any, ax: Any, title: str, path: Path, legend_size: float) -> None:
+    """Axes, legend beside the plot, and the PNG written to ``path`` (its folder made)."""
+    import matplotlib.pyplot as plt
+
+    ax.set_title(title)
+    ax.set_xlabel("time-steps of training data")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=legend_size, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot(summary: dict[str, Any], path_for: Any) -> list[str]:
     """One PNG per task: success vs training steps, a line per method variant (dashed: optimal path seeded)."""
     import matplotlib
@@ -358,28 +384,13 @@ def plot(summary: dict[str, Any], path_for: Any) -> list[str]:
             colors[base] = palette(i % 10)
         for name in names:
             p = sorted(pts[name], key=lambda x: x["steps"])
-            x = [q["steps"] for q in p]
-            y = np.array([q["mean"] for q in p])
-            s = np.array([q["std"] for q in p])
-            oracle = name.endswith("+cem_oracle")
             base = name.replace("+cem_oracle", "+cem")
-            ax.plot(x, y, marker="o", ms=3, ls="--" if oracle else "-", color=colors[base], label=label(name),
-                    lw=2.6 if base.startswith("proposed") else 1.4)
-            if any(s > 0):
-                ax.fill_between(x, y - s, y + s, color=colors[base], alpha=0.12)
+            draw_curve(ax, p, color=colors[base], label=label(name), dashed=name.endswith("+cem_oracle"),
+                       bold=base.startswith("proposed"))
         cfg = summary["config"]
-        ax.set_title(f"{task}: success vs training time-steps ({len(cfg['layouts'])} layout(s), "
-                     f"{len(cfg['seeds'])} seed(s), {cfg['test_episodes']} test episodes)")
-        ax.set_xlabel("time-steps of training data")
-        ax.set_ylabel("success rate")
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-        fig.tight_layout()
         path = Path(path_for(task))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        finish_figure(fig, ax, f"{task}: success vs training time-steps ({len(cfg['layouts'])} layout(s), "
+                      f"{len(cfg['seeds'])} seed(s), {cfg['test_episodes']} test episodes)", path, legend_size=7.5)
         written.append(str(path))
     return written
 

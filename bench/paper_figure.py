@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import _order, label  # noqa: E402
+from bench.paper import _order, draw_curve, finish_figure, label  # noqa: E402
 
 
 def curves_of(runs: list[tuple[Any, ...]], task: str) -> list[dict[str, Any]]:
@@ -52,31 +52,16 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, ax = plt.subplots(figsize=(11, 5.5))
     palette = plt.get_cmap("tab10")
     colors: dict[tuple[int, str], Any] = {}
     for curve in curves:
         color = colors.setdefault(curve["color_key"], palette(len(colors) % 10))
-        x = [p["steps"] for p in curve["points"]]
-        y = np.array([p["mean"] for p in curve["points"]])
-        s = np.array([p["std"] for p in curve["points"]])
-        proposed = curve["method"].startswith("proposed")
-        ax.plot(x, y, marker="o", ms=3, ls="--" if curve["oracle"] else "-", color=color, label=curve["label"],
-                lw=2.6 if proposed else 1.4)
-        if any(s > 0):
-            ax.fill_between(x, y - s, y + s, color=color, alpha=0.12)
-    ax.set_title(f"{task}: success vs training time-steps (mean of five layouts; band: ± std over seeds)")
-    ax.set_xlabel("time-steps of training data")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"],
+                   bold=curve["method"].startswith("proposed"))
+    finish_figure(fig, ax, f"{task}: success vs training time-steps (mean of five layouts; band: ± std over seeds)",
+                  path, legend_size=7)
 
 
 def main(argv: list[str] | None = None) -> int:
