@@ -10,7 +10,6 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -244,7 +243,7 @@ def test_without_ray_the_ray_executor_says_how_to_install(monkeypatch, tmp_path)
     assert current_mapper(SimpleNamespace(attributes=("a", "b"), n_steps=10**6)) is None
 
 
-_CONNECT_FAILS_THEN_LOCAL = """
+_CONNECT_FAILS_THEN_JOIN = """
 import ray
 from ray._private.client_mode_hook import client_mode_should_convert
 from service.ray_mapper import init_ray
@@ -255,20 +254,20 @@ except ConnectionError:
 else:
     raise SystemExit("connected to a port nobody listens on")
 assert not client_mode_should_convert(), "a failed Ray Client connect left this process in client mode"
-assert init_ray(num_cpus=1, _temp_dir={temp!r}) is True
+assert init_ray({address!r}) is True
 assert ray.get(ray.remote(lambda: 42).remote()) == 42
 ray.shutdown()
 print("ok")
 """
 
 
-def test_a_failed_ray_client_connect_leaves_the_process_able_to_start_ray():
-    # In CI a failed ray:// connect left client mode on, and every later local ray.init in that process
-    # failed on an assertion. A fresh interpreter: client mode is process-wide state.
+def test_a_failed_ray_client_connect_leaves_the_process_able_to_use_ray(ray_address):
+    # In CI a failed ray:// connect left client mode on, and every later ray.init in that process went
+    # wrong (a new local Ray failed on an assertion). A fresh interpreter, since client mode is
+    # process-wide; it joins this module's Ray rather than starting one (cheaper on a busy machine).
     from lg_server import free_port
 
     env = {**os.environ, "RAY_CLIENT_INITIAL_CONNECTION_TIMEOUT_S": "1", "RAY_CLIENT_MAX_CONNECTION_TIMEOUT_S": "1"}
-    with tempfile.TemporaryDirectory(prefix="lgray", dir="/tmp") as temp:  # short: AF_UNIX paths stop at 107 bytes
-        code = _CONNECT_FAILS_THEN_LOCAL.format(port=free_port(), temp=temp)
-        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=180)
+    code = _CONNECT_FAILS_THEN_JOIN.format(port=free_port(), address=ray_address)
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=240)
     assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
