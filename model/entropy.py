@@ -38,20 +38,6 @@ SMOOTHING_GRID = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
 """Candidate back-off strengths for held-out scoring (chosen per parent by leave-one-out)."""
 
 
-def uniform_floor(p: np.ndarray, n_fit: int, n_values: int) -> np.ndarray:
-    """``p`` mixed with the uniform distribution over the ``n_values`` outcomes at weight ``1 / (n_fit + 1)``.
-
-    The held-out score's floor: no held-out step can cost more than ``log((n_fit + 1) n_values)`` nats,
-    while a step the estimate gave ``p`` costs at most ``-log(1 - 1/(n_fit + 1))`` more (about one nat
-    over a whole held-out set of ``n_fit`` steps). Without it, an outcome that ``n_fit`` steps never
-    showed in its context can cost 20 to 50 nats (the back-off strengths leave-one-out picks where
-    the fit steps are deterministic are the smallest), and a handful of such steps decides a
-    comparison of two sets of parents that both ruled the outcome out.
-    """
-    weight = 1.0 / (n_fit + 1.0)
-    return (1.0 - weight) * p + weight / n_values
-
-
 @dataclass(frozen=True)
 class ParentColumn:
     """One parent variable, read at the step's time ``t``."""
@@ -249,7 +235,6 @@ class CountsEstimator:
                     best_a, best_ll = a, ll
             p_fit = (joint_fit + best_a * p_fit) / (group_fit + best_a)
             p_eval = (n_joint[g_eval * n_values + x_eval] + best_a * p_eval) / (n_group[g_eval] + best_a)
-        p_eval = uniform_floor(p_eval, n_fit, n_values)
         return HeldoutScore(eval_steps, -np.log(p_eval), np.ones(eval_steps.shape[0]))
 
 
@@ -393,8 +378,7 @@ class KDEEstimator:
         num = ((kernel @ fit_hot) * ev_hot).sum(1)
         den = kernel.sum(1)
         p = (num + self.smoothing * (ev_hot @ prior)) / (den + self.smoothing)
-        p = uniform_floor(p.numpy(), fit_steps.shape[0], values.shape[0])
-        return HeldoutScore(ev, -np.log(p), ev_w)
+        return HeldoutScore(ev, -torch.log(p).numpy(), ev_w)
 
 
 def make_estimator(name: str, *, kde_bandwidth: float = 4.0, kde_max_points: int = 1500) -> Estimator:

@@ -171,25 +171,3 @@ def test_heldout_prefers_the_true_parent(estimator) -> None:
     none = estimator.heldout(x, [], fit, val, 0).cross_entropy
     assert true < none - 0.3
     assert wrong > none - 0.01
-
-
-@pytest.mark.parametrize("estimator", [CountsEstimator(), KDEEstimator(max_points=500)])
-def test_heldout_loss_of_an_outcome_never_seen_in_its_context_is_bounded(estimator) -> None:
-    # The tire trace: a context seen hundreds of times with one outcome, then the other one held out.
-    # Parents that all rule it out must each cost at most log((n_fit + 1) * n_values) there, however
-    # many back-off levels (a refining parent) multiply the small probabilities.
-    rng = np.random.default_rng(0)
-    n_fit, n_eval = 600, 20
-    context = np.arange(n_fit + n_eval) % 2
-    context[n_fit:] = 0  # every held-out step is in context 0 ...
-    refine = rng.integers(0, 4, n_fit + n_eval)
-    x = np.where((context == 1) & (rng.random(n_fit + n_eval) < 0.3), 1, 0)
-    fit, val = np.arange(n_fit), np.arange(n_fit, n_fit + n_eval)
-    bound = math.log((n_fit + 1) * 2)
-    surprised = x.copy()
-    surprised[n_fit:] = 1  # ... and shows the outcome the fit steps never showed there
-    for parents in ([column("c", context)], [column("c", context), column("r", refine)]):
-        losses = estimator.heldout(surprised, parents, fit, val, 0).losses
-        assert 4.0 < losses.min() and losses.max() <= bound + 1e-9
-    # the outcome the context always showed costs next to nothing, the floor included
-    assert estimator.heldout(x, [column("c", context)], fit, val, 0).cross_entropy < 0.05
