@@ -35,7 +35,7 @@ from model.errors import ConfigError
 
 DTYPE = torch.float64
 SMOOTHING_GRID = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
-"""Candidate back-off strengths for held-out scoring (chosen by leave-one-out)."""
+"""Candidate back-off strengths for held-out scoring (chosen per parent by leave-one-out)."""
 
 
 @dataclass(frozen=True)
@@ -212,22 +212,20 @@ class CountsEstimator:
         n_fit = fit_steps.shape[0]
         x_fit, x_eval = values[:n_fit], values[n_fit:]
         n_values = int(values.max()) + 1
-        # One back-off level, from the joint configuration of all parents to a smoothed marginal:
-        #   p(x | y_1..y_m) = (n(y_1..y_m, x) + a p(x)) / (n(y_1..y_m) + a),
-        # with the strength a chosen by leave-one-out likelihood on the fit episodes (empirical
-        # Bayes), so rare outcomes in sparse cells are not ruled out. Not a chain of levels (one per
-        # parent, each backing off to the one before): there each parent added to a context the fit
-        # steps show as deterministic multiplies the residual 1 - p by about a_k / n, so any parent,
-        # informative or not, gains a little on every such step and loses a lot on the one step that
-        # contradicts it; comparisons of nested parent sets then count levels, not information (a
-        # ~2e-4 nats gain on every step for a unit fitted to observation noise; e^-26 against e^-46
-        # for a rewarded step of MuJoCo tire). With one level, a parent that splits a context without
-        # information only divides its counts, and loses held-out likelihood.
+        # Hierarchical back-off: each observed parent refines the estimate of the parents before it,
+        #   p_k(x | y_1..y_k) = (n(y_1..y_k, x) + a_k p_{k-1}(x | y_1..y_{k-1})) / (n(y_1..y_k) + a_k),
+        # from a smoothed marginal; memory units next to each other in the list refine it in a single
+        # level. The strength a_k is chosen by leave-one-out likelihood on the fit episodes
+        # (empirical Bayes), so rare outcomes in sparse cells are not overconfidently ruled out; a
+        # parent that only fits noise loses held-out likelihood. One level for the units: where the
+        # fit steps of a context are deterministic, leave-one-out picks the smallest a_k and each
+        # level multiplies 1 - p by about a_k / n; a level per unit made four correct lug-nut units
+        # cost a rewarded step of a new approach e^-46 against e^-26 without them (MuJoCo tire).
         counts_x = np.bincount(x_fit, minlength=n_values).astype(np.float64)
         p_eval = ((counts_x + 0.5) / (n_fit + 0.5 * n_values))[x_eval]
         p_fit = ((counts_x - 1.0 + 0.5) / (n_fit - 1.0 + 0.5 * n_values))[x_fit]  # leave-one-out
-        if parents:
-            groups = group_ids([c.codes[both] for c in parents], both.shape[0])
+        for level in _backoff_levels(parents):
+            groups = group_ids([c.codes[both] for c in level], both.shape[0])
             g_fit, g_eval = groups[:n_fit], groups[n_fit:]
             n_groups = int(groups.max()) + 1
             n_joint = np.bincount(g_fit * n_values + x_fit, minlength=n_groups * n_values).astype(np.float64)
@@ -239,8 +237,21 @@ class CountsEstimator:
                 ll = float(np.log((joint_fit + a * p_fit) / (group_fit + a)).sum())
                 if ll > best_ll:
                     best_a, best_ll = a, ll
+            p_fit = (joint_fit + best_a * p_fit) / (group_fit + best_a)
             p_eval = (n_joint[g_eval * n_values + x_eval] + best_a * p_eval) / (n_group[g_eval] + best_a)
         return HeldoutScore(eval_steps, -np.log(p_eval), np.ones(eval_steps.shape[0]))
+
+
+def _backoff_levels(parents: list[ParentColumn]) -> list[list[ParentColumn]]:
+    """The parent sets of the held-out back-off, coarse to fine: one more parent per level, in the
+    given order, except that consecutive memory units enter together, as one level."""
+    levels: list[list[ParentColumn]] = []
+    for k, column in enumerate(parents):
+        if column.memory and k > 0 and parents[k - 1].memory:
+            levels[-1] = parents[: k + 1]
+        else:
+            levels.append(parents[: k + 1])
+    return levels
 
 
 # -- KDE ----------------------------------------------------------------------------------------

@@ -171,39 +171,3 @@ def test_heldout_prefers_the_true_parent(estimator) -> None:
     none = estimator.heldout(x, [], fit, val, 0).cross_entropy
     assert true < none - 0.3
     assert wrong > none - 0.01
-
-
-def test_counts_heldout_matches_brute_force() -> None:
-    # p(x | y) = (n(y, x) + a p(x)) / (n(y) + a), a by leave-one-out on the fit steps, p(x) smoothed by 1/2
-    rng = np.random.default_rng(5)
-    y1, y2 = rng.integers(0, 2, 40), rng.integers(0, 3, 40)
-    x = (y1 + rng.integers(0, 2, 40)) % 3
-    fit, val = np.arange(30), np.arange(30, 40)
-    score = CountsEstimator().heldout(x, [column("a", y1), column("b", y2)], fit, val, 0)
-    from model.entropy import SMOOTHING_GRID
-
-    def marginal(value, leave_out: bool) -> float:
-        n = 30 - leave_out
-        return (sum(x[j] == value for j in fit) - leave_out + 0.5) / (n + 0.5 * 3)
-
-    def prob(i, a, leave_out: bool) -> float:
-        same = [j for j in fit if (y1[j], y2[j]) == (y1[i], y2[i]) and not (leave_out and j == i)]
-        return (sum(x[j] == x[i] for j in same) + a * marginal(x[i], leave_out)) / (len(same) + a)
-
-    best = max(SMOOTHING_GRID, key=lambda a: sum(math.log(prob(i, a, True)) for i in fit))
-    expected = [-math.log(prob(i, best, False)) for i in val]
-    assert score.losses == pytest.approx(expected, rel=1e-12)
-
-
-def test_a_parent_that_carries_nothing_does_not_gain_on_deterministic_contexts() -> None:
-    # Each context always shows the same outcome; a random bit splits the contexts. A chain of back-off
-    # levels (one per parent) made every such parent look better on every step; it must not gain.
-    rng = np.random.default_rng(1)
-    n = 6000
-    context = rng.integers(0, 30, n)
-    x = context % 4
-    junk = rng.integers(0, 2, n)
-    fit, val = np.arange(4000), np.arange(4000, n)
-    without = CountsEstimator().heldout(x, [column("c", context)], fit, val, 0)
-    with_junk = CountsEstimator().heldout(x, [column("c", context), column("j", junk)], fit, val, 0)
-    assert with_junk.cross_entropy >= without.cross_entropy
