@@ -254,3 +254,22 @@ def test_a_distributed_mapper_searches_the_variables_at_once_with_the_serial_res
     mapper = _PicklingMapper()
     assert discover(two, config, mapper=mapper).to_json() == discover(two, config).to_json()
     assert mapper.calls and {name for name, _ in mapper.calls} == {"run_search_task"}
+
+
+def test_reselection_given_units_keeps_the_parents_it_starts_from() -> None:
+    # "Parents given memory" only adds parents: with units fixed, the evidence for an old parent can
+    # fall below the threshold although the variable depends on it (docs/DISCOVERY.md). Here the
+    # start parent is the distractor, which carries nothing on the reward, so only `start` keeps it.
+    from model.discovery import _features, _select_parents, _split_episodes
+    from model.entropy import CountsEstimator
+
+    config = DiscoveryConfig(seed=0)
+    data = generate(GridTask.painting(), 120, seed=3, options=SyntheticOptions(distractor=True))
+    feats = _features(data, config)
+    fit, val = _split_episodes(data, config.holdout_fraction, np.random.default_rng(0))
+    names = ["tool", "ball", "action"]
+    reward = feats.targets["reward"]
+    chosen = _select_parents(data, CountsEstimator(), reward, feats, names, fit, val, config)
+    assert "ball" not in chosen
+    kept = _select_parents(data, CountsEstimator(), reward, feats, names, fit, val, config, start=["ball"])
+    assert kept[0] == "ball"

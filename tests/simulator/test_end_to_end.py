@@ -84,12 +84,14 @@ def test_a_unit_found_before_the_parents_changed_is_kept_when_the_new_search_rej
 
 
 @pytest.mark.slow
-def test_parents_chosen_before_the_units_are_kept_after_them() -> None:
-    """Tire, 300 episodes, layout 1: the search under (drill, action) finds the four nuts; with
-    them fixed, few steps have all four latched, and a selection from scratch would keep neither
-    the drill nor the action, without which no plan can be made. Re-selection only adds parents."""
-    ds = collect_dataset("tire", 300, 1, seed=1)
-    graph = discover(ds, DiscoveryConfig(seed=1))
+def test_tire_at_300_episodes_keeps_the_drill_and_the_action_beside_the_four_nuts() -> None:
+    """Tire, 300 episodes, layout 3: the four nut units, and the reward still depends on where the
+    drill is and what it does (no plan can be made without them). The rule behind it, re-selection
+    given units only adds parents, is tested in tests/model/test_discovery.py; the cell where it
+    was first needed (layout 1, seed 1) now finds no unit: since the units enter the held-out
+    back-off as one level, the four nuts' joint gain there is 2.4 standard errors (the guard: 2.5)."""
+    ds = collect_dataset("tire", 300, 3, seed=0)
+    graph = discover(ds, DiscoveryConfig(seed=0))
     assert len(graph.memory_units) == 4
     assert set(graph.parents("reward")) == {"drill", "action", *(u.id for u in graph.memory_units)}
 
