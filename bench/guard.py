@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -80,9 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in power:
         print(f"| {r['episodes']} | {r['guard']} | {r['bucket_found']} / {r['datasets']} | {r['seconds']:.1f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"null": null, "power": power,
-                                    "command": " ".join(["python", "bench/guard.py", *(argv or sys.argv[1:])])},
-                                   indent=1))
+    command = shlex.join(["python", "bench/guard.py", *(sys.argv[1:] if argv is None else argv)])
+    args.out.write_text(json.dumps({"null": null, "power": power, "command": command}, indent=1))
     print(f"wrote {args.out}")
     return 0
 
