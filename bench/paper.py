@@ -391,8 +391,16 @@ def plot(summary: dict[str, Any], path_for: Any) -> list[str]:
         path = Path(path_for(task))
         finish_figure(fig, ax, f"{task}: success vs training time-steps ({len(cfg['layouts'])} layout(s), "
                       f"{len(cfg['seeds'])} seed(s), {cfg['test_episodes']} test episodes)", path, legend_size=7.5)
-        written.append(str(path))
+        written.append(shown_path(path))
     return written
+
+
+def shown_path(path: Path) -> str:
+    """``path`` relative to the checkout it lies in (results JSON must not name a machine's directories)."""
+    try:
+        return str(path.resolve().relative_to(REPO))
+    except ValueError:
+        return str(path)
 
 
 # -- the command -----------------------------------------------------------------------------------

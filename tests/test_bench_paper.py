@@ -377,3 +377,42 @@ def test_a_figure_puts_runs_of_other_configurations_side_by_side(tmp_path: Path)
     assert [c["method"] for c in paper_figure.curves_of([(second, "", ["gru"])], "painting")] == ["gru+cem"] * 2
     with pytest.raises(SystemExit):
         paper_figure.main([paths[0], "--task", "tire", "--out", str(out)])
+
+
+def test_the_scoreboard_keeps_runs_apart_and_names_the_fewest_steps_to_95_percent(tmp_path: Path) -> None:
+    from bench import paper_summary
+
+    def point(size: int, mean: float, seeds: int = 1) -> dict:
+        return {"size": size, "steps": size * 100.0, "mean": mean, "std": 0.0, "seeds": seeds, "layouts": 5}
+
+    slow = {"config": {"test_episodes": 200}, "first_95": {"painting": {"proposed": 300.0}},
+            "curves": {"painting": {"proposed": [point(3, 1.0, 3), point(1, 0.2, 3)]}}}
+    fast = {"config": {"test_episodes": 50}, "first_95": {"painting": {"proposed": 100.0, "gru+cem": None}},
+            "curves": {"painting": {"proposed": [point(1, 0.96)], "gru+cem": [point(1, 0.5), point(3, 0.9)]}}}
+    paths = []
+    for name, doc in (("slow.json", slow), ("fast.json", fast)):
+        (tmp_path / name).write_text(json.dumps(doc))
+        paths.append(str(tmp_path / name))
+    out = tmp_path / "board"
+    assert paper_summary.main([f"{paths[0]}=default", paths[1], "--out", str(out), "--tasks", "painting", "tire"]) == 0
+    board = json.loads(out.with_suffix(".json").read_text())
+    assert list(board["tasks"]) == ["painting"]  # no run has tire
+    rows = board["tasks"]["painting"]
+    assert [(r["run"], r["label"]) for r in rows] == [
+        ("slow", "proposed (VI), default"), ("fast", "proposed (VI)"), ("fast", "GRU (Oh et al.)")]
+    assert sorted(rows[0]["points"]) == ["1", "3"] and rows[0]["seeds"] == [3]  # sizes sorted, JSON keys
+    assert board["best"]["painting"]["proposed"] == {"first_95": 100.0, "run": "fast", "max_steps": 300.0}
+    assert board["best"]["painting"]["gru+cem"]["first_95"] is None
+    text = out.with_suffix(".md").read_text()
+    assert "| GRU (Oh et al.) | not within 300 steps |" in text
+    assert "| GRU (Oh et al.) | fast | 5 × 1, 50 | 0.50 | 0.90 | not within 300 steps |" in text
+    assert "n=1: 100, n=3: 300" in text
+    only = paper_summary.rows_of(fast, "fast", "", ["gru"], "painting")
+    assert [r["variant"] for r in only] == ["gru+cem"]
+    with pytest.raises(SystemExit):
+        paper_summary.main([paths[0], "--out", str(out), "--tasks", "tire"])
+
+
+def test_results_name_plots_relative_to_the_checkout(tmp_path: Path) -> None:
+    assert paper.shown_path(paper.REPO / "docs" / "img" / "x.png") == "docs/img/x.png"
+    assert paper.shown_path(tmp_path / "x.png") == str(tmp_path / "x.png")  # outside the checkout: as given
