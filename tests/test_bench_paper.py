@@ -416,3 +416,18 @@ def test_the_scoreboard_keeps_runs_apart_and_names_the_fewest_steps_to_95_percen
 def test_results_name_plots_relative_to_the_checkout(tmp_path: Path) -> None:
     assert paper.shown_path(paper.REPO / "docs" / "img" / "x.png") == "docs/img/x.png"
     assert paper.shown_path(tmp_path / "x.png") == str(tmp_path / "x.png")  # outside the checkout: as given
+
+
+def test_the_per_layout_table_averages_seeds_within_a_layout_only(tmp_path: Path, capsys) -> None:
+    from bench import paper_layouts
+
+    store = CellStore(tmp_path / "run")
+    for layout, seed, rate in ((0, 0, 1.0), (0, 1, 0.5), (2, 0, 0.0)):
+        store.write(CellKey("gru", "tire", layout, 3, seed),
+                    {**fake_result(300), "success": {"cem": {"rate": rate}, "cem_oracle": None}})
+    table = paper_layouts.by_layout(json.loads(p.read_text()) for p in (tmp_path / "run" / "cells").glob("*.json"))
+    assert table == {"tire": {("gru+cem", 3): {0: 0.75, 2: 0.0}}}
+    assert paper_layouts.main([str(tmp_path / "run")]) == 0
+    assert "| GRU (Oh et al.) | 3 | 0.75 | 0.00 | 0.38 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        paper_layouts.main([str(tmp_path / "empty")])
