@@ -54,10 +54,11 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(11, 5.5))
-    palette = plt.get_cmap("tab10")
-    colors: dict[tuple[int, str], Any] = {}
+    keys = list(dict.fromkeys(curve["color_key"] for curve in curves))
+    palette, size = (plt.get_cmap("tab10"), 10) if len(keys) <= 10 else (plt.get_cmap("tab20"), 20)
+    colors = {key: palette(i % size) for i, key in enumerate(keys)}  # more than ten runs x methods: tab20
     for curve in curves:
-        color = colors.setdefault(curve["color_key"], palette(len(colors) % 10))
+        color = colors[curve["color_key"]]
         draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"],
                    bold=curve["method"].startswith("proposed"))
     finish_figure(fig, ax, f"{task}: success vs training time-steps (mean of five layouts; band: ± std over seeds)",
