@@ -24,6 +24,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench.paper import _order, label  # noqa: E402
+from bench.paper_metrics import success_rates  # noqa: E402
 
 
 def by_layout(cells: Iterable[Mapping[str, Any]]) -> dict[str, dict[tuple[str, int], dict[int, float]]]:
@@ -31,11 +32,8 @@ def by_layout(cells: Iterable[Mapping[str, Any]]) -> dict[str, dict[tuple[str, i
     rates: dict[str, dict[tuple[str, int], dict[int, list[float]]]] = defaultdict(
         lambda: defaultdict(lambda: defaultdict(list)))
     for cell in cells:
-        for variant, summary in (cell.get("success") or {}).items():
-            if summary is None or summary.get("rate") is None:
-                continue
-            name = cell["method"] if variant == "default" else f"{cell['method']}+{variant}"
-            rates[cell["task"]][(name, int(cell["size"]))][int(cell["layout"])].append(float(summary["rate"]))
+        for name, rate in success_rates(cell):
+            rates[cell["task"]][(name, int(cell["size"]))][int(cell["layout"])].append(rate)
     return {task: {key: {layout: float(np.mean(v)) for layout, v in layouts.items()} for key, layouts in rows.items()}
             for task, rows in rates.items()}
 

@@ -154,6 +154,13 @@ def _json_default(value: Any) -> Any:
 
 
 # -- aggregation -----------------------------------------------------------------------------------
+def success_rates(cell: Mapping[str, Any]) -> list[tuple[str, float]]:
+    """``(variant, rate)`` of every planner a cell has a success rate for (``method`` or ``method+planner``)."""
+    return [(cell["method"] if variant == "default" else f"{cell['method']}+{variant}", float(summary["rate"]))
+            for variant, summary in (cell.get("success") or {}).items()
+            if summary is not None and summary.get("rate") is not None]
+
+
 def curves(cells: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """``{task: {variant: [point per size]}}``; a variant is ``method`` or ``method+planner`` (see cells' success).
 
@@ -163,12 +170,8 @@ def curves(cells: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, list[dict[
     # (task, variant, size) -> seed -> [(layout rate, steps)]
     acc: dict[tuple[str, str, int], dict[int, list[tuple[float, float]]]] = defaultdict(lambda: defaultdict(list))
     for cell in cells:
-        for variant, summary in (cell.get("success") or {}).items():
-            if summary is None or summary.get("rate") is None:
-                continue
-            name = cell["method"] if variant == "default" else f"{cell['method']}+{variant}"
-            acc[(cell["task"], name, int(cell["size"]))][int(cell["seed"])].append(
-                (float(summary["rate"]), float(cell["steps"])))
+        for name, rate in success_rates(cell):
+            acc[(cell["task"], name, int(cell["size"]))][int(cell["seed"])].append((rate, float(cell["steps"])))
     out: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
     for (task, name, size), by_seed in sorted(acc.items()):
         per_seed = [float(np.mean([r for r, _ in v])) for _, v in sorted(by_seed.items())]
