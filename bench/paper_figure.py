@@ -27,6 +27,13 @@ if str(REPO) not in sys.path:
 from bench.paper import _order, draw_curve, finish_figure, label  # noqa: E402
 
 
+def parse_spec(spec: str) -> tuple[Path, str, list[str]]:
+    """``PATH[=PREFIX][@METHOD,...]`` -> ``(path, prefix, methods)`` (no methods: all of them)."""
+    spec, _, methods = spec.partition("@")
+    path, _, prefix = spec.partition("=")
+    return Path(path), prefix, [m for m in methods.split(",") if m]
+
+
 def curves_of(runs: list[tuple[Any, ...]], task: str) -> list[dict[str, Any]]:
     """Every curve of ``task`` in the runs, in the runs' order: ``{"label", "method", "oracle", "points",
     "color_key"}``. A run is ``(summary, prefix)`` or ``(summary, prefix, methods)``: only those methods."""
@@ -55,8 +62,8 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(11, 5.5))
     keys = list(dict.fromkeys(curve["color_key"] for curve in curves))
-    palette, size = (plt.get_cmap("tab10"), 10) if len(keys) <= 10 else (plt.get_cmap("tab20"), 20)
-    colors = {key: palette(i % size) for i, key in enumerate(keys)}  # more than ten runs x methods: tab20
+    palette = plt.get_cmap("tab10" if len(keys) <= 10 else "tab20")  # more than ten runs x methods: tab20
+    colors = {key: palette(i % palette.N) for i, key in enumerate(keys)}
     for curve in curves:
         color = colors[curve["color_key"]]
         draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"],
@@ -73,9 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     runs = []
     for spec in args.runs:
-        spec, _, methods = spec.partition("@")
-        path, _, prefix = spec.partition("=")
-        runs.append((json.loads(Path(path).read_text()), prefix, [m for m in methods.split(",") if m]))
+        path, prefix, methods = parse_spec(spec)
+        runs.append((json.loads(path.read_text()), prefix, methods))
     curves = curves_of(runs, args.task)
     if not curves:
         parser.error(f"no run has curves for task {args.task!r}")

@@ -27,13 +27,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench.paper import _order, label  # noqa: E402
-
-
-def parse_spec(spec: str) -> tuple[Path, str, list[str]]:
-    """``PATH[=PREFIX][@METHOD,...]`` -> ``(path, prefix, methods)`` (no methods: all of them)."""
-    spec, _, methods = spec.partition("@")
-    path, _, prefix = spec.partition("=")
-    return Path(path), prefix, [m for m in methods.split(",") if m]
+from bench.paper_figure import parse_spec  # noqa: E402
 
 
 def rows_of(summary: dict[str, Any], run: str, prefix: str, only: list[str], task: str) -> list[dict[str, Any]]:
@@ -118,12 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tasks", nargs="+", default=["painting", "tire"])
     args = parser.parse_args(argv)
     board: dict[str, Any] = {"runs": args.runs, "tasks": {}, "best": {}}
+    runs = [(json.loads(path.read_text()), path.stem, prefix, only)
+            for path, prefix, only in map(parse_spec, args.runs)]
     for task in args.tasks:
-        rows = []
-        for spec in args.runs:
-            path, prefix, only = parse_spec(spec)
-            summary = json.loads(path.read_text())
-            rows += rows_of(summary, path.stem, prefix, only, task)
+        rows = [row for summary, name, prefix, only in runs for row in rows_of(summary, name, prefix, only, task)]
         if rows:
             board["tasks"][task] = rows
             board["best"][task] = best_of(rows)
