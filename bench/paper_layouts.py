@@ -4,7 +4,11 @@
 
 Reads the cells of each run directory (``DIR/cells/*.json``) and prints, per task, a Markdown table
 of success rates (mean over the seeds a run has for that layout; ``—``: not run) with the mean over
-layouts last — the figure the aggregates' curves average, here shown before averaging.
+layouts last — the figure the aggregates' curves average, here shown before averaging. Cells of
+one method from several directories are averaged together: give runs of one configuration.
+``--seeds`` keeps only those seeds' cells; ``--cells`` also lists every baseline cell's chosen
+reward weighting, how many held-out steps it predicts reward 1 at, and how often its planner
+chose the handed-in optimal path.
 """
 
 from __future__ import annotations
@@ -52,14 +56,42 @@ def markdown(table: dict[str, dict[tuple[str, int], dict[int, float]]]) -> str:
     return "\n".join(lines)
 
 
+def _fmt(value: float | None, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def cell_lines(cells: Iterable[Mapping[str, Any]]) -> str:
+    """One Markdown row per baseline cell: weighting ``q``, reward-1 predictions, success, optimal path chosen."""
+    lines = ["| method | task | layout | n | seed | q | reward 1 predicted (held-out steps) | success (CEM) "
+             "| + optimal path | optimal path chosen |", "|---" * 10 + "|"]
+    for cell in sorted(cells, key=lambda c: (c["method"], c["task"], c["layout"], c["size"], c["seed"])):
+        details = cell.get("details")
+        config = details.get("config") if isinstance(details, Mapping) else None
+        if not config or "reward_weighting" not in config:
+            continue  # the proposed method and the model-free ones have no reward weighting
+        success = cell.get("success") or {}
+        oracle = success.get("cem_oracle") or {}
+        shown = [_fmt((success.get("cem") or {}).get("rate"), ".2f"), _fmt(oracle.get("rate"), ".2f"),
+                 _fmt(oracle.get("chose_optimal_path"), ".2%")]
+        lines.append(f"| {cell['method']} | {cell['task']} | {cell['layout']} | {cell['size']} | {cell['seed']} "
+                     f"| {config['reward_weighting']:g} | {cell['reward']['1.0']['n_predicted']} | "
+                     + " | ".join(shown) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("runs", nargs="+", type=Path, help="run directories of bench/paper.py")
+    parser.add_argument("--seeds", nargs="+", type=int, default=None, help="only these seeds' cells")
+    parser.add_argument("--cells", action="store_true", help="also list every baseline cell")
     args = parser.parse_args(argv)
     cells = [json.loads(p.read_text()) for run in args.runs for p in sorted((run / "cells").glob("*.json"))]
+    cells = [c for c in cells if args.seeds is None or int(c["seed"]) in args.seeds]
     if not cells:
         parser.error("no cells under the directories given")
     print(markdown(by_layout(cells)))
+    if args.cells:
+        print(cell_lines(cells))
     return 0
 
 

@@ -429,5 +429,14 @@ def test_the_per_layout_table_averages_seeds_within_a_layout_only(tmp_path: Path
     assert table == {"tire": {("gru+cem", 3): {0: 0.75, 2: 0.0}}}
     assert paper_layouts.main([str(tmp_path / "run")]) == 0
     assert "| GRU (Oh et al.) | 3 | 0.75 | 0.00 | 0.38 |" in capsys.readouterr().out
+    assert paper_layouts.main([str(tmp_path / "run"), "--seeds", "1"]) == 0
+    assert "| GRU (Oh et al.) | 3 | 0.50 | 0.50 |" in capsys.readouterr().out  # seed 1 has layout 0 only
+    lines = paper_layouts.cell_lines([{**fake_result(300), "method": "gru", "task": "tire", "layout": 0, "size": 3,
+                                       "seed": 0, "details": {"config": {"reward_weighting": 0.5}},
+                                       "success": {"cem": {"rate": 0.25},
+                                                   "cem_oracle": {"rate": 0.5, "chose_optimal_path": 0.01}}},
+                                      {**fake_result(300), "method": "proposed", "task": "tire", "layout": 0,
+                                       "size": 3, "seed": 0, "details": {}}]).splitlines()
+    assert lines[2:] == ["| gru | tire | 0 | 3 | 0 | 0.5 | 1 | 0.25 | 0.50 | 1.00% |"]  # the proposed cell: no q
     with pytest.raises(SystemExit):
         paper_layouts.main([str(tmp_path / "empty")])
