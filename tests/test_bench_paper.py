@@ -440,3 +440,45 @@ def test_the_per_layout_table_averages_seeds_within_a_layout_only(tmp_path: Path
     assert lines[2:] == ["| gru | tire | 0 | 3 | 0 | 0.5 | 1 | 0.25 | 0.50 | 1.00% |"]  # the proposed cell: no q
     with pytest.raises(SystemExit):
         paper_layouts.main([str(tmp_path / "empty")])
+
+
+def _tire_episode(cells: list[tuple[int, int, int]], rewarded: bool) -> Any:
+    from model.data import Episode
+
+    origin, pitch = np.array([0.0, 0.0, 0.3]), 0.1  # a made-up frame; the test hands cell_of the same one
+    obs = origin + pitch * np.array(cells, dtype=np.float64)
+    rewards = np.zeros(len(cells) - 1)
+    rewards[-1] = float(rewarded)
+    return Episode({"drill": obs}, np.zeros(len(cells) - 1, dtype=np.int64), rewards)
+
+
+def test_the_delay_is_counted_from_the_longest_unvisited_event_cell() -> None:
+    from bench import paper_delays
+    from model.data import ActionSpace, AttributeSpec, Dataset
+
+    nuts = [(0, 1, 1), (0, 3, 1), (0, 1, 3), (0, 3, 3)]
+    x, hub, start = (1, 0, 0), (0, 2, 2), (1, 4, 4)
+    # steps 0..10 move the tip to: nut0 x nut1 x x nut2 nut3 x nut0 x hub (reward at step 10);
+    # last visits 8, 2, 5, 6 -> nut1 is the oldest: 10 - 2 = 8 steps
+    full = [start, nuts[0], x, nuts[1], x, x, nuts[2], nuts[3], x, nuts[0], x, hub]
+    missing = [start, nuts[0], nuts[1], nuts[2], hub]  # nut3 never visited
+    unrewarded = [start, nuts[0], x]
+    data = Dataset.from_episodes("t", [AttributeSpec("drill", 3)], ActionSpace("discrete", n=6),
+                                 [_tire_episode(full, True), _tire_episode(unrewarded, False),
+                                  _tire_episode(missing, True)])
+    cell_of = lambda p: tuple(int(v) for v in np.rint((p - np.array([0.0, 0.0, 0.3])) / 0.1))  # noqa: E731
+    lags = paper_delays.reward_lags(data, "drill", nuts, cell_of)
+    assert lags.tolist() == [8, paper_delays.NEVER]
+    summary = paper_delays.summarize(lags, [7, 8])
+    assert summary["rewarded_episodes"] == 2 and summary["never"] == 1
+    assert summary["within"] == {"7": 0.0, "8": 0.5}  # the never-seen cause counts as outside every window
+    assert paper_delays.lag(np.array([nuts[0]]), np.array([nuts[0]])) == 0  # the rewarded step itself
+
+
+def test_the_shortest_tire_plan_bridges_eight_steps_from_every_start() -> None:
+    """Four nuts on the hub's diagonals: first nut -> last nut is 2 + 2 + 2 moves, last nut -> hub 2."""
+    from bench import paper_delays
+
+    lags = paper_delays.optimal_lags("tire", 0)
+    assert len(lags) == 2 * 5 * 5 - 5 and set(lags.tolist()) == {8}
+    assert paper_delays.event_cells("painting", 0) == ((1, 2, 0),)  # the bucket of layout 0
