@@ -1,6 +1,6 @@
 """How long the time delay is in the exploration data: steps from the latching event to the reward.
 
-    .venv/bin/python bench/paper_delays.py --episodes 600 --cache /tmp/paperdata
+    .venv/bin/python bench/paper_delays.py --episodes 600 [--cache bench/results/paper-tire5/data ...]
 
 For every rewarded episode of the random-exploration datasets ``bench/paper.py`` trains on (the
 same seeds, so the same episodes), the *lag* is the number of steps between the step that last put
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -33,7 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper_runs import cached_dataset, prefix, seeds_of  # noqa: E402
+from bench.paper_runs import cached_dataset, cached_sizes, prefix, seeds_of  # noqa: E402
 from model.data import Dataset  # noqa: E402
 from simulator.scripted import ScriptedPolicy, shortest_plan, successor  # noqa: E402
 from simulator.tasks import get_task  # noqa: E402
@@ -46,12 +47,7 @@ NEVER = -1
 def exploration_data(caches: Sequence[Path], task: str, layout: int, episodes: int, seed: int) -> Dataset:
     """The first ``episodes`` of the smallest cached dataset of at least that size in ``caches``
     (collection is prefix-consistent); if none, ``cached_dataset`` collects it into the first cache."""
-    found = []
-    for cache in caches:
-        for path in cache.glob(f"{task}-l{layout}-n*-s{seed}.npz"):
-            size = int(path.stem.removeprefix(f"{task}-l{layout}-n").removesuffix(f"-s{seed}"))
-            if size >= episodes:
-                found.append((size, cache))
+    found = [(size, cache) for cache in caches for size in cached_sizes(cache, task, layout, seed) if size >= episodes]
     if not found:
         return cached_dataset(caches[0], task, layout, episodes, seed)
     size, cache = min(found, key=lambda f: f[0])
@@ -145,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=600, help="exploration episodes per layout")
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed (its training stream)")
     parser.add_argument("--windows", nargs="+", type=int, default=[10, 25, 50, 75])
-    parser.add_argument("--cache", type=Path, nargs="+", default=[REPO / "bench" / "results" / "paper-delays-data"],
+    parser.add_argument("--cache", type=Path, nargs="+", default=[REPO / "bench" / "results" / "paper-delays" / "data"],
                         help="NPZ caches of collected datasets (bench/paper.py's naming: a run's data/ folder); "
                              "a larger cached size is used by prefix, missing ones are collected into the first")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "paper-delays.json")
@@ -161,8 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                          **summarize(lags, args.windows), "optimal_path_max_lag": int(planned.max())})
     print(markdown(rows, args.windows))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"command": "python bench/paper_delays.py " + " ".join(argv or sys.argv[1:]),
-                                    "rows": rows}, indent=2) + "\n")
+    command = shlex.join(["python", "bench/paper_delays.py", *(sys.argv[1:] if argv is None else argv)])
+    args.out.write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
     return 0
 
 

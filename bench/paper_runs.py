@@ -92,9 +92,19 @@ def seeds_of(seed: int) -> dict[str, int]:
 
 
 # -- data ------------------------------------------------------------------------------------------
+def _cache_name(task: str, layout: int, episodes: int | str, seed: int) -> str:
+    return f"{task}-l{layout}-n{episodes}-s{seed}.npz"
+
+
+def cached_sizes(cache: Path, task: str, layout: int, seed: int) -> list[int]:
+    """The episode counts :func:`cached_dataset` has kept under ``cache`` for ``(task, layout, seed)``."""
+    head, tail = _cache_name(task, layout, "*", seed).split("*")
+    return sorted(int(p.name.removeprefix(head).removesuffix(tail)) for p in cache.glob(head + "*" + tail))
+
+
 def cached_dataset(cache: Path, task: str, layout: int, episodes: int, seed: int) -> Dataset:
     """``collect_dataset(task, episodes, layout, seed)``, kept as NPZ under ``cache`` for restarts."""
-    path = cache / f"{task}-l{layout}-n{episodes}-s{seed}.npz"
+    path = cache / _cache_name(task, layout, episodes, seed)
     if path.exists():
         return load_dataset(path)
     ds = collect_dataset(task, episodes, layout, seed)

@@ -482,3 +482,14 @@ def test_the_shortest_tire_plan_bridges_eight_steps_from_every_start() -> None:
     lags = paper_delays.optimal_lags("tire", 0)
     assert len(lags) == 2 * 5 * 5 - 5 and set(lags.tolist()) == {8}
     assert paper_delays.event_cells("painting", 0) == ((1, 2, 0),)  # the bucket of layout 0
+
+
+def test_cached_sizes_lists_only_the_task_layout_and_seed_asked_for(tmp_path: Path) -> None:
+    from bench.paper_runs import cached_sizes
+
+    for name in ("tire-l0-n600-s0.npz", "tire-l0-n1000-s0.npz", "tire-l0-n100-s100000.npz",
+                 "tire-l1-n300-s0.npz", "painting-l0-n150-s0.npz"):
+        (tmp_path / name).touch()
+    assert cached_sizes(tmp_path, "tire", 0, 0) == [600, 1000]
+    assert cached_sizes(tmp_path, "tire", 0, 100000) == [100]
+    assert cached_sizes(tmp_path / "absent", "tire", 0, 0) == []
