@@ -1,7 +1,8 @@
-"""False units and power of discovery's two guards (held-out split, cross-fitted) on synthetic painting.
+"""False units and power of discovery's guards (held-out split, cross-fitted, prequential) on synthetic painting.
 
     .venv/bin/python bench/guard.py                  # 15 null datasets per case, 10 power datasets per size
     .venv/bin/python bench/guard.py --null 5 --power 4
+    .venv/bin/python bench/guard.py --guards prequential --out /tmp/guard.json
 
 Null: the reward is pure noise (``noise_reward``), with and without a distractor attribute and
 with noisy moves; every unit found is a false one. Power: the bucket task at small sizes; a hit is
@@ -28,7 +29,12 @@ import torch  # noqa: E402
 from model.discovery import DiscoveryConfig, discover  # noqa: E402
 from model.synthetic import GridTask, SyntheticOptions, generate  # noqa: E402
 
-GUARDS = ("holdout", "crossfit")
+GUARDS: dict[str, dict[str, Any]] = {
+    "holdout": {},
+    "crossfit": {"guard": "crossfit"},
+    "prequential": {"guard": "prequential", "smoothing": "average"},
+}
+"""Each guard's discovery options (the prequential one scores with averaged back-off strengths)."""
 NULL_CASES = {
     "noise reward": SyntheticOptions(noise_reward=0.05),
     "noise reward + distractor": SyntheticOptions(noise_reward=0.05, distractor=True),
@@ -36,28 +42,29 @@ NULL_CASES = {
 }
 
 
-def null_rows(datasets: int, sizes: tuple[int, ...]) -> list[dict[str, Any]]:
+def null_rows(datasets: int, sizes: tuple[int, ...], guards: list[str]) -> list[dict[str, Any]]:
     rows = []
     for case, options in NULL_CASES.items():
         for n in sizes:
-            for guard in GUARDS:
+            for guard in guards:
                 started, false_units = time.perf_counter(), 0
                 for seed in range(datasets):
                     data = generate(GridTask.painting(), n, seed=1000 + seed, options=options)
-                    false_units += len(discover(data, DiscoveryConfig(seed=seed, guard=guard)).memory_units)
+                    config = DiscoveryConfig(seed=seed, **GUARDS[guard])
+                    false_units += len(discover(data, config).memory_units)
                 rows.append({"case": case, "episodes": n, "guard": guard, "datasets": datasets,
                              "false_units": false_units, "seconds": time.perf_counter() - started})
     return rows
 
 
-def power_rows(datasets: int, sizes: tuple[int, ...]) -> list[dict[str, Any]]:
+def power_rows(datasets: int, sizes: tuple[int, ...], guards: list[str]) -> list[dict[str, Any]]:
     task = GridTask.painting(bucket=(1, 3, 2))
     rows = []
     for n in sizes:
-        for guard in GUARDS:
+        for guard in guards:
             started, hits = time.perf_counter(), 0
             for seed in range(datasets):
-                graph = discover(generate(task, n, seed=500 + seed), DiscoveryConfig(seed=seed, guard=guard))
+                graph = discover(generate(task, n, seed=500 + seed), DiscoveryConfig(seed=seed, **GUARDS[guard]))
                 hits += any(np.linalg.norm(np.array(u.center) - np.array(task.events[0])) <= 0.5
                             for u in graph.memory_units)
             rows.append({"episodes": n, "guard": guard, "datasets": datasets, "bucket_found": hits,
@@ -69,11 +76,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--null", type=int, default=15, help="null datasets per (case, size, guard)")
     parser.add_argument("--power", type=int, default=10, help="bucket datasets per (size, guard)")
+    parser.add_argument("--guards", nargs="+", choices=list(GUARDS), default=list(GUARDS), help="guards to compare")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "guard.json")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    null = null_rows(args.null, (100, 300))
-    power = power_rows(args.power, (20, 40, 60, 80))
+    null = null_rows(args.null, (100, 300), args.guards)
+    power = power_rows(args.power, (20, 40, 60, 80), args.guards)
     print("| null case | episodes | guard | false units / datasets |\n|---|---|---|---|")
     for r in null:
         print(f"| {r['case']} | {r['episodes']} | {r['guard']} | {r['false_units']} / {r['datasets']} |")

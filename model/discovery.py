@@ -89,13 +89,27 @@ class DiscoveryConfig:
     """Choose Markov parents by held-out cross-entropy (False: all attributes and the action)."""
     holdout_fraction: float = 0.3
     """Share of episodes held out to validate each new unit and to select parents."""
-    guard: Literal["holdout", "crossfit"] = "holdout"
+    guard: Literal["holdout", "crossfit", "prequential"] = "holdout"
     """How a new unit's held-out gain is measured. ``holdout``: the search sees the fit episodes, the
     gain is scored on the held-out share. ``crossfit``: the unit is searched on every episode, and the
     search is repeated on all but one of ``guard_folds`` folds of episodes and scored on that fold, so
-    every episode is held out once (more power on small data, about ``1 + guard_folds`` times the search)."""
+    every episode is held out once (more power on small data, about ``1 + guard_folds`` times the search).
+    ``prequential``: the unit is searched on every episode; the episodes, in a seeded order, are cut into
+    ``prequential_blocks`` blocks and each block after the first is predicted from the blocks before it;
+    the summed drop in log loss of the ``m`` units tried together must exceed ``evidence_nats`` plus the
+    log of the number of sets of ``m`` balls the search chose from (a likelihood-ratio test with a union
+    bound over the search; no standard error, so it keeps its power on a handful of rewarded episodes)."""
+    smoothing: Literal["select", "average"] = "select"
+    """Back-off strength of the held-out counts scores: the one with the best leave-one-out likelihood
+    (``select``), or all of them averaged by it (``average``: hedges against outcomes a sparse context
+    has not shown yet, such as a reward reached by a new approach)."""
     guard_folds: int = 4
     """Folds of episodes of the ``crossfit`` guard."""
+    prequential_blocks: int = 10
+    """Blocks of episodes of the ``prequential`` guard."""
+    evidence_nats: float = 3.0
+    """``prequential`` guard: log likelihood ratio the units tried must earn beyond the log-count of the
+    sets of balls they were chosen from (3 nats: a chance set passes with probability about e^-3)."""
     restarts: int = 12
     """Random centres (drawn from the attribute's data distribution) per attribute and round."""
     cell_seeds: int = 6
@@ -123,7 +137,11 @@ class DiscoveryConfig:
             ("significance", self.significance >= 0, "must be >= 0"),
             ("parent_significance", self.parent_significance >= 0, "must be >= 0"),
             ("holdout_fraction", 0.0 < self.holdout_fraction < 1.0, "must be in (0, 1)"),
-            ("guard", self.guard in ("holdout", "crossfit"), "must be 'holdout' or 'crossfit'"),
+            ("guard", self.guard in ("holdout", "crossfit", "prequential"),
+             "must be 'holdout', 'crossfit' or 'prequential'"),
+            ("evidence_nats", self.evidence_nats >= 0, "must be >= 0"),
+            ("smoothing", self.smoothing in ("select", "average"), "must be 'select' or 'average'"),
+            ("prequential_blocks", self.prequential_blocks >= 2, "must be >= 2"),
             ("guard_folds", self.guard_folds >= 2, "must be >= 2"),
             ("restarts", self.restarts >= 0, "must be >= 0"),
             ("cell_seeds", self.cell_seeds >= 0, "must be >= 0"),
@@ -449,9 +467,9 @@ def discover(
     config = config or DiscoveryConfig()
     mapper = mapper or SerialMapper()
     rng = np.random.default_rng(config.seed)
-    estimator: Estimator = make_estimator(
-        config.estimator, kde_bandwidth=config.kde_bandwidth, kde_max_points=config.kde_max_points
-    )
+    average = config.smoothing == "average"
+    estimator: Estimator = make_estimator(config.estimator, kde_bandwidth=config.kde_bandwidth,
+                                          kde_max_points=config.kde_max_points, average_smoothing=average)
     feats = _features(dataset, config)
     fit_steps, val_steps = _split_episodes(dataset, config.holdout_fraction, rng)
     variables = [a.name for a in dataset.attributes] + [REWARD]
@@ -468,7 +486,8 @@ def discover(
             # Structure by the counts score for either estimator: its held-out scores are exact
             # and cheap, while the KDE's come from a subsample with a wide standard error.
             parents = _select_parents(
-                dataset, CountsEstimator(), x, feats, candidates_of_parents, fit_steps, val_steps, config
+                dataset, CountsEstimator(average_smoothing=average), x, feats, candidates_of_parents, fit_steps,
+                val_steps, config
             )
         else:
             parents = list(candidates_of_parents)
@@ -594,7 +613,8 @@ def _explain_variable(task: VariableTask, report: Callable[[float, str], None]) 
         # below the threshold (tire, 300 episodes: few steps have all four nuts latched)
         # although the reward still depends on it, and a needless parent costs little.
         fixed = [column for _, column in found]
-        reselected = _select_parents(ctx.dataset, CountsEstimator(), feats.targets[var], feats,
+        counts = CountsEstimator(average_smoothing=config.smoothing == "average")
+        reselected = _select_parents(ctx.dataset, counts, feats.targets[var], feats,
                                      candidates_of_parents, ctx.fit_steps, ctx.val_steps, config, fixed=fixed,
                                      start=markov)
         if set(reselected) != set(markov):
@@ -649,10 +669,13 @@ def _search_variable(
     x = feats.targets[var]
     base = [feats.parents[p] for p in markov]
     h_all = _whole_entropy(estimator, x, base, config.seed)
-    crossfit = config.guard == "crossfit"
-    # The cross-fitted guard scores every episode once, so the unit itself may see them all.
-    search_steps = np.arange(x.shape[0]) if crossfit else fit_steps
+    crossfit, prequential = config.guard == "crossfit", config.guard == "prequential"
+    # The cross-fitted guard scores every episode once, and the prequential one pays for the search
+    # in its threshold, so the unit itself may see them all.
+    search_steps = np.arange(x.shape[0]) if crossfit or prequential else fit_steps
     folds = _episode_folds(dataset, config.guard_folds, config.seed) if crossfit else []
+    blocks = _episode_blocks(dataset, config.prequential_blocks, config.seed) if prequential else []
+    log_balls = math.log(_ball_count(dataset, feats)) if prequential else 0.0
     # Per fold, the columns of the balls found without that fold, aligned with accepted + pending.
     fold_columns: list[list[ParentColumn]] = [[] for _ in folds]
     accepted: list[tuple[MemoryUnit, ParentColumn]] = []
@@ -697,12 +720,22 @@ def _search_variable(
             heldout_gain, stderr = _pooled_gain(dataset, fold_scores)
             entry["fold_balls"] = fold_balls
             entry["fold_heldout_gains"] = [_pooled_gain(dataset, [pair])[0] for pair in fold_scores]
+        elif prequential:
+            evidence = _prequential_evidence(estimator, x, accepted_columns, columns + [column], blocks, config.seed)
+            # m units tried together: one of about H^m / m! sets of balls (paper's search, m rounds).
+            needed = config.evidence_nats + len(pending) * log_balls - math.lgamma(len(pending) + 1)
+            entry.update(evidence_nats=evidence, evidence_needed=needed)
         else:
             heldout_gain, stderr = _heldout_gain(
                 dataset, estimator, x, accepted_columns, columns + [column], fit_steps, val_steps, config.seed
             )
-        entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
-        if heldout_gain < max(config.min_information_gain, config.significance * stderr):
+        if prequential:
+            entry.update(jointly_with=len(pending) - 1)
+            rejected = evidence <= needed
+        else:
+            entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
+            rejected = heldout_gain < max(config.min_information_gain, config.significance * stderr)
+        if rejected:
             entry["accepted"] = False
             if len(pending) > config.lookahead or ball.entropy <= 1e-12:
                 break
@@ -777,15 +810,25 @@ def _select_parents(
     cross-entropy while its gain is significant. ``fixed`` parents (memory units) are given;
     the selection starts from the parents in ``start`` (kept)."""
     chosen = list(start)
+    prequential = config.guard == "prequential"
+    blocks = _episode_blocks(ds, config.prequential_blocks, config.seed) if prequential else []
+    every = np.arange(x.shape[0])
     while True:
         current = list(fixed) + [feats.parents[p] for p in chosen]
-        if plugin_conditional_entropy(x[fit], group_ids([c.codes[fit] for c in current], fit.shape[0])) <= 1e-12:
+        seen = every if prequential else fit
+        if plugin_conditional_entropy(x[seen], group_ids([c.codes[seen] for c in current], seen.shape[0])) <= 1e-12:
             break  # X is already a function of the chosen parents on the fit episodes
         scores = {}
         for name in names:
             if name not in chosen:
-                gain, stderr = _heldout_gain(ds, estimator, x, current, current + [feats.parents[name]], fit, val,
-                                             config.seed)
+                after = current + [feats.parents[name]]
+                if prequential:
+                    # Lax, as parent_significance: the union bound over the candidates alone.
+                    evidence = _prequential_evidence(estimator, x, current, after, blocks, config.seed)
+                    if evidence > math.log(len(names)):
+                        scores[name] = evidence
+                    continue
+                gain, stderr = _heldout_gain(ds, estimator, x, current, after, fit, val, config.seed)
                 if gain >= max(config.min_information_gain, config.parent_significance * stderr):
                     scores[name] = gain
         if not scores:
@@ -801,6 +844,38 @@ def _heldout_gain(
     """Held-out drop in cross-entropy from ``before`` to ``after`` parents, and its standard error."""
     scores = (estimator.heldout(x, before, fit, val, seed), estimator.heldout(x, after, fit, val, seed))
     return _pooled_gain(ds, [scores])
+
+
+def _prequential_evidence(
+    estimator: Estimator, x: np.ndarray, before: list[ParentColumn], after: list[ParentColumn],
+    blocks: list[np.ndarray], seed: int,
+) -> float:
+    """Log likelihood ratio of ``after`` over ``before`` parents, each block of steps predicted from
+    the blocks before it (prequential, Dawid 1984): the sum over blocks 2.. of the drop in log loss.
+
+    ``before`` is given a latch that never fires, so that both sides have the same back-off levels:
+    a level re-smooths the one before it, and with averaged strengths that alone predicts a little
+    better on every step (noisy moves: ~20 nats for a unit that explains nothing)."""
+    before = [*before, _never_column(x.shape[0])]
+    total = 0.0
+    for k in range(1, len(blocks)):
+        past = np.concatenate(blocks[:k])
+        a = estimator.heldout(x, before, past, blocks[k], seed)
+        b = estimator.heldout(x, after, past, blocks[k], seed)
+        total += float((a.weights * (a.losses - b.losses)).sum())
+    return total
+
+
+def _ball_count(ds: Dataset, feats: _Features) -> int:
+    """How many balls the search chooses from, for the union bound of the prequential guard: per
+    attribute, its occupied cells as centres times the radii in whole cells up to its diagonal."""
+    count = 0
+    for spec in ds.attributes:
+        disc = feats.discretizers[spec.name]
+        occupied = np.unique(disc.codes(ds.observations[spec.name])).shape[0]
+        diagonal = math.sqrt(sum(c * c for c in disc.cells_per_dim))
+        count += occupied * max(1, math.ceil(diagonal))
+    return max(count, 1)
 
 
 def _pooled_gain(ds: Dataset, scores: Sequence[tuple[HeldoutScore, HeldoutScore]]) -> tuple[float, float]:
@@ -837,6 +912,17 @@ def _episode_folds(ds: Dataset, k: int, seed: int) -> list[tuple[np.ndarray, np.
     episode, _ = ds.step_index()
     steps = np.arange(ds.n_steps)
     return [(steps[fold_of[episode] != fold], steps[fold_of[episode] == fold]) for fold in range(k)]
+
+
+def _episode_blocks(ds: Dataset, k: int, seed: int) -> list[np.ndarray]:
+    """Flat step indices of ``k`` blocks of whole episodes, in a seeded order (at most one per episode)."""
+    k = min(k, ds.n_episodes)
+    block_of = np.empty(ds.n_episodes, dtype=np.int64)
+    order = np.random.default_rng([seed, 37]).permutation(ds.n_episodes)
+    block_of[order] = np.arange(ds.n_episodes) * k // ds.n_episodes
+    episode, _ = ds.step_index()
+    steps = np.arange(ds.n_steps)
+    return [steps[block_of[episode] == block] for block in range(k)]
 
 
 def _episodes_covering(step_episodes: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:

@@ -197,6 +197,11 @@ class CountsEstimator:
     """Frequency counts over discretised values (exact counts for gridded data)."""
 
     name: str = "counts"
+    average_smoothing: bool = False
+    """Held-out scoring: average each back-off level over the strengths of ``SMOOTHING_GRID``, weighted
+    by their leave-one-out likelihood, instead of using the single best one. The best one is often the
+    smallest (sparse contexts look deterministic), and then an outcome that a context has not shown yet
+    costs about ``log(n / a)`` nats; the average hedges, which matters for rare rewards."""
 
     def prepare(
         self, x: np.ndarray, parents: list[ParentColumn], steps: np.ndarray, rng: np.random.Generator
@@ -232,13 +237,18 @@ class CountsEstimator:
             n_group = np.bincount(g_fit, minlength=n_groups).astype(np.float64)
             joint_fit = n_joint[g_fit * n_values + x_fit] - 1.0
             group_fit = n_group[g_fit] - 1.0
-            best_a, best_ll = SMOOTHING_GRID[0], -np.inf
-            for a in SMOOTHING_GRID:
-                ll = float(np.log((joint_fit + a * p_fit) / (group_fit + a)).sum())
-                if ll > best_ll:
-                    best_a, best_ll = a, ll
-            p_fit = (joint_fit + best_a * p_fit) / (group_fit + best_a)
-            p_eval = (n_joint[g_eval * n_values + x_eval] + best_a * p_eval) / (n_group[g_eval] + best_a)
+            lls = [float(np.log((joint_fit + a * p_fit) / (group_fit + a)).sum()) for a in SMOOTHING_GRID]
+            joint_eval, group_eval = n_joint[g_eval * n_values + x_eval], n_group[g_eval]
+            if self.average_smoothing:  # posterior weights of the strengths, flat prior on the grid
+                weights = np.exp(np.asarray(lls) - max(lls))
+                weights /= weights.sum()
+                pairs = list(zip(weights, SMOOTHING_GRID, strict=True))
+                p_fit, p_eval = (sum(w * (joint_fit + a * p_fit) / (group_fit + a) for w, a in pairs),
+                                 sum(w * (joint_eval + a * p_eval) / (group_eval + a) for w, a in pairs))
+            else:
+                best_a = SMOOTHING_GRID[int(np.argmax(lls))]  # the first of equals, as a strict > scan
+                p_fit = (joint_fit + best_a * p_fit) / (group_fit + best_a)
+                p_eval = (joint_eval + best_a * p_eval) / (group_eval + best_a)
         return HeldoutScore(eval_steps, -np.log(p_eval), np.ones(eval_steps.shape[0]))
 
 
@@ -397,9 +407,11 @@ class KDEEstimator:
         return HeldoutScore(ev, -torch.log(p).numpy(), ev_w)
 
 
-def make_estimator(name: str, *, kde_bandwidth: float = 4.0, kde_max_points: int = 1500) -> Estimator:
+def make_estimator(
+    name: str, *, kde_bandwidth: float = 4.0, kde_max_points: int = 1500, average_smoothing: bool = False
+) -> Estimator:
     if name == "counts":
-        return CountsEstimator()
+        return CountsEstimator(average_smoothing=average_smoothing)
     if name == "kde":
         return KDEEstimator(bandwidth=kde_bandwidth, max_points=kde_max_points)
     raise ConfigError(f"unknown estimator {name!r} (counts or kde)", field="estimator")

@@ -14,6 +14,7 @@ from model.synthetic import GridTask, SyntheticOptions, generate
 
 KDE = {"estimator": "kde"}
 CROSSFIT = {"guard": "crossfit"}
+PREQUENTIAL = {"guard": "prequential", "smoothing": "average"}
 
 
 def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
@@ -24,7 +25,7 @@ def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
     ]
 
 
-@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT], ids=["counts", "kde", "crossfit"])
+@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT, PREQUENTIAL], ids=["counts", "kde", "crossfit", "prequential"])
 def test_gridded_painting_finds_the_bucket(config) -> None:
     task = GridTask.painting(bucket=(1, 3, 2))
     graph = discover(generate(task, 300, seed=1), DiscoveryConfig(seed=0, **config))
@@ -46,7 +47,7 @@ def test_gridded_painting_counts_explains_the_reward_fully() -> None:
     assert graph.conditional_entropy["tool"]["markov"] == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
 def test_gridded_tire_finds_one_unit_per_nut(config) -> None:
     task = GridTask.tire()
     graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0, **config))
@@ -65,8 +66,8 @@ def test_continuous_noisy_painting(config) -> None:
     assert len(graph.memory_units) == 1
 
 
-@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT, {**KDE, **CROSSFIT}],
-                         ids=["counts", "kde", "crossfit", "kde-crossfit"])
+@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT, {**KDE, **CROSSFIT}, PREQUENTIAL],
+                         ids=["counts", "kde", "crossfit", "kde-crossfit", "prequential"])
 def test_pure_noise_reward_gives_no_unit(config) -> None:
     data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise_reward=0.05))
     graph = discover(data, DiscoveryConfig(seed=0, **config))
@@ -74,7 +75,7 @@ def test_pure_noise_reward_gives_no_unit(config) -> None:
     assert graph.memory_units == []  # ... but nothing in the past explains it
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
 def test_distractor_neither_creates_units_nor_hides_the_cause(config) -> None:
     task = GridTask.painting(bucket=(1, 1, 3))
     data = generate(task, 400, seed=5, options=SyntheticOptions(distractor=True))
@@ -132,6 +133,90 @@ def test_cross_fitted_folds_hold_every_episode_out_once() -> None:
     assert len(_episode_folds(generate(GridTask.painting(), 3, seed=0), 4, seed=3)) == 3  # at most one per episode
 
 
+def test_the_prequential_guard_finds_the_cause_from_fewer_episodes_than_the_held_out_split() -> None:
+    """60 episodes, as the cross-fit test: the 30 % split misses the bucket in most of the ten datasets;
+    the prequential guard scores 90 % of the episodes, each predicted from the ones before it."""
+    task = GridTask.painting(bucket=(1, 3, 2))
+    found = {"holdout": 0, "prequential": 0}
+    for seed in range(10):
+        data = generate(task, 60, seed=500 + seed)
+        for guard in found:
+            config = DiscoveryConfig(seed=seed, **(PREQUENTIAL if guard == "prequential" else {}))
+            graph = discover(data, config)
+            found[guard] += units_near(graph, task.events) == [1] and len(graph.memory_units) == 1
+    assert found["prequential"] == 10
+    assert found["holdout"] < 10
+
+
+def test_noisy_moves_give_the_prequential_guard_no_unit() -> None:
+    """The tool's next cell is noisy and nothing in the past explains it. Without the never-firing
+    latch on the side before the unit, the unit's extra back-off level alone earned 24 nats here."""
+    data = generate(GridTask.painting(), 100, seed=1004,
+                    options=SyntheticOptions(noise=0.1, noise_reward=0.05))
+    graph = discover(data, DiscoveryConfig(seed=4, **PREQUENTIAL))
+    assert "tool" in graph.diagnostics["open"]
+    assert graph.memory_units == []
+
+
+def test_prequential_blocks_partition_the_episodes() -> None:
+    from model.discovery import _episode_blocks
+
+    data = generate(GridTask.painting(), 23, seed=0)
+    episode, _ = data.step_index()
+    blocks = _episode_blocks(data, 10, seed=3)
+    assert len(blocks) == 10
+    assert np.array_equal(np.sort(np.concatenate(blocks)), np.arange(data.n_steps))
+    per_block = [set(episode[b]) for b in blocks]
+    assert all(not a & b for i, a in enumerate(per_block) for b in per_block[i + 1:])  # whole episodes
+    assert sorted(len(e) for e in per_block) == [2] * 7 + [3] * 3
+    assert len(_episode_blocks(generate(GridTask.painting(), 3, seed=0), 10, seed=3)) == 3
+
+
+def test_the_prequential_evidence_is_the_sum_of_block_by_block_held_out_gains() -> None:
+    """Brute force: predict block k from blocks 0..k-1, add up the drop in log loss (the side before
+    the unit carries a latch that never fires, which leaves its predictions as they are here)."""
+    from model.discovery import (
+        _episode_blocks,
+        _features,
+        _memory_column,
+        _never_column,
+        _prequential_evidence,
+    )
+    from model.entropy import CountsEstimator
+    from model.memory import MemoryUnit
+
+    task = GridTask.painting(bucket=(1, 3, 2))
+    data = generate(task, 60, seed=2)
+    config = DiscoveryConfig(seed=1)
+    feats = _features(data, config)
+    x = feats.targets["reward"]
+    base = [feats.parents["tool"], feats.parents["action"]]
+    unit = _memory_column(data, MemoryUnit("M0", "tool", (1.0, 3.0, 2.0), 0.5, "reward"), feats.step_rows)
+    blocks = _episode_blocks(data, 5, seed=1)
+    estimator = CountsEstimator(average_smoothing=True)
+    expected = 0.0
+    for k in range(1, 5):
+        past = np.concatenate(blocks[:k])
+        before = estimator.heldout(x, [*base, _never_column(x.shape[0])], past, blocks[k], 1).losses
+        after = estimator.heldout(x, [*base, unit], past, blocks[k], 1).losses
+        expected += float((before - after).sum())
+    evidence = _prequential_evidence(estimator, x, base, [*base, unit], blocks, 1)
+    assert evidence == pytest.approx(expected, rel=1e-12)
+    assert evidence > 10  # the bucket: many nats on 60 episodes
+    never = _prequential_evidence(estimator, x, base, [*base, _never_column(x.shape[0])], blocks, 1)
+    assert never == pytest.approx(0.0, abs=1e-9)  # a latch that carries nothing earns nothing
+
+
+def test_the_ball_count_is_centres_times_radii_per_attribute() -> None:
+    from model.discovery import _ball_count, _features
+
+    data = generate(GridTask.painting(), 50, seed=0)  # the tool on a 5 x 5 x 5 grid
+    feats = _features(data, DiscoveryConfig())
+    cells = np.unique(feats.discretizers["tool"].codes(data.observations["tool"])).shape[0]
+    assert cells <= 125
+    assert _ball_count(data, feats) == cells * 9  # ceil(sqrt(3 * 25)) radii
+
+
 def test_the_pooled_gain_of_one_split_is_the_held_out_gain() -> None:
     """The cross-fitted guard's statistic over folds is the held-out guard's over one split: a
     brute-force per-episode computation of both the mean and its clustered standard error."""
@@ -166,7 +251,7 @@ def test_the_pooled_gain_of_one_split_is_the_held_out_gain() -> None:
     assert gain == pytest.approx(mean, rel=1e-12) and stderr == pytest.approx(se, rel=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
 def test_same_data_config_and_seed_give_the_same_graph(config) -> None:
     data = generate(GridTask.painting(), 200, seed=7, options=SyntheticOptions(noise=0.05))
     config = DiscoveryConfig(seed=3, **config)
@@ -204,7 +289,8 @@ def test_graph_document_shape_and_summary() -> None:
     ("options", "field"),
     [({"estimator": "magic"}, "estimator"), ({"holdout_fraction": 1.0}, "holdout_fraction"),
      ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts"), ({"guard": "both"}, "guard"),
-     ({"guard_folds": 1}, "guard_folds")],
+     ({"guard_folds": 1}, "guard_folds"), ({"prequential_blocks": 1}, "prequential_blocks"),
+     ({"evidence_nats": -1.0}, "evidence_nats"), ({"smoothing": "best"}, "smoothing")],
 )
 def test_bad_config_is_rejected(options, field) -> None:
     with pytest.raises(ConfigError) as info:
@@ -237,7 +323,7 @@ class _PicklingMapper:
         return [pickle.loads(pickle.dumps(fn(pickle.loads(pickle.dumps(item))))) for item in items]
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT], ids=["holdout", "crossfit"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
 def test_a_distributed_mapper_searches_the_variables_at_once_with_the_serial_result(config):
     # One attribute, two open variables (noisy moves and the delayed reward): one piece per variable.
     data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise=0.1))

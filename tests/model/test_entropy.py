@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from model.entropy import (
+    SMOOTHING_GRID,
     CountsEstimator,
     KDEEstimator,
     ParentColumn,
@@ -159,7 +160,8 @@ def test_kde_subsample_is_weighted_and_bounded() -> None:
     assert target.entropy() == pytest.approx(exact, abs=0.03)
 
 
-@pytest.mark.parametrize("estimator", [CountsEstimator(), KDEEstimator(max_points=500)])
+@pytest.mark.parametrize("estimator", [CountsEstimator(), CountsEstimator(average_smoothing=True),
+                                       KDEEstimator(max_points=500)], ids=["counts", "counts-average", "kde"])
 def test_heldout_prefers_the_true_parent(estimator) -> None:
     rng = np.random.default_rng(3)
     n = 2000
@@ -171,3 +173,58 @@ def test_heldout_prefers_the_true_parent(estimator) -> None:
     none = estimator.heldout(x, [], fit, val, 0).cross_entropy
     assert true < none - 0.3
     assert wrong > none - 0.01
+
+
+def brute_backoff(x_fit, y_fit, x_eval, y_eval, average: bool) -> np.ndarray:
+    """One parent's back-off, straight from its definition: the smoothed marginal, each strength's
+    leave-one-out likelihood on the fit steps, the best strength or the likelihood-weighted average."""
+    values = sorted(set(x_fit) | set(x_eval))
+    k, n = len(values), len(x_fit)
+
+    def marginal(v, drop: bool) -> float:
+        count = sum(1 for u in x_fit if u == v) - (1 if drop else 0)
+        return (count + 0.5) / (n - (1 if drop else 0) + 0.5 * k)
+
+    def predict(a: float, x_i, y_i, prior: float, drop: bool) -> float:
+        same = [u for u, y in zip(x_fit, y_fit, strict=True) if y == y_i]
+        hits = sum(1 for u in same if u == x_i) - (1 if drop else 0)
+        return (hits + a * prior) / (len(same) - (1 if drop else 0) + a)
+
+    lls = [sum(math.log(predict(a, xi, yi, marginal(xi, True), True)) for xi, yi in zip(x_fit, y_fit, strict=True))
+           for a in SMOOTHING_GRID]
+    if average:
+        top = max(lls)
+        weights = [math.exp(ll - top) for ll in lls]
+        weights = [w / sum(weights) for w in weights]
+    else:
+        weights = [1.0 if i == int(np.argmax(lls)) else 0.0 for i in range(len(lls))]
+    return np.array([-math.log(sum(w * predict(a, xi, yi, marginal(xi, False), False)
+                                   for w, a in zip(weights, SMOOTHING_GRID, strict=True)))
+                     for xi, yi in zip(x_eval, y_eval, strict=True)])
+
+
+@pytest.mark.parametrize("average", [False, True], ids=["select", "average"])
+def test_heldout_backoff_matches_brute_force(average: bool) -> None:
+    rng = np.random.default_rng(11)
+    n = 60
+    y = rng.integers(0, 3, n)
+    x = np.where(rng.random(n) < 0.8, y % 2, rng.integers(0, 3, n))
+    fit, val = np.arange(0, 40), np.arange(40, n)
+    score = CountsEstimator(average_smoothing=average).heldout(x, [column("y", y)], fit, val, 0)
+    expected = brute_backoff(list(x[fit]), list(y[fit]), list(x[val]), list(y[val]), average)
+    assert np.allclose(score.losses, expected, rtol=1e-10)
+
+
+def test_averaged_strengths_hedge_against_an_outcome_a_context_has_not_shown() -> None:
+    """A rare reward: the fit steps show it in context 0 only; a held-out reward in context 1 costs
+    about log(n / a_min) nats with the selected strength and far less with the averaged ones."""
+    fit_x = np.array([1, 1] + [0] * 98 + [0] * 400)
+    fit_y = np.array([0] * 100 + [1] * 400)
+    x = np.concatenate([fit_x, [1, 0, 0]])
+    y = np.concatenate([fit_y, [1, 1, 0]])
+    fit, val = np.arange(500), np.arange(500, 503)
+    select = CountsEstimator().heldout(x, [column("y", y)], fit, val, 0).losses
+    average = CountsEstimator(average_smoothing=True).heldout(x, [column("y", y)], fit, val, 0).losses
+    assert select[0] > 9.0  # the surprise, with the smallest strength selected
+    assert average[0] < select[0] - 3.0
+    assert average[1] < 0.05 and select[1] < 0.05  # the outcomes seen stay cheap either way
