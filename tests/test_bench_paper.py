@@ -493,3 +493,42 @@ def test_cached_sizes_lists_only_the_task_layout_and_seed_asked_for(tmp_path: Pa
     assert cached_sizes(tmp_path, "tire", 0, 0) == [600, 1000]
     assert cached_sizes(tmp_path, "tire", 0, 100000) == [100]
     assert cached_sizes(tmp_path / "absent", "tire", 0, 0) == []
+
+
+def test_discovery_power_counts_event_cells_and_units_elsewhere() -> None:
+    from bench import discovery_power
+    from model.memory import MemoryUnit
+
+    nuts = [(0, 1, 1), (0, 3, 1), (0, 1, 3), (0, 3, 3)]
+    origin = np.array([0.0, 0.0, 0.3])
+    cell_of = lambda p: tuple(int(v) for v in np.rint((p - origin) / 0.1))  # noqa: E731
+
+    def unit(cell, target="reward"):
+        return MemoryUnit("M", "drill", tuple(origin + 0.1 * np.array(cell)), 0.05, target)
+
+    three_and_hub = [unit(nuts[0]), unit(nuts[1]), unit(nuts[2]), unit((0, 2, 2)), unit(nuts[3], target="drill")]
+    score = discovery_power.score_units(three_and_hub, nuts, cell_of)
+    assert score == {"events": 4, "found": 3, "extra": 1}  # a unit of another variable does not count
+    assert not discovery_power.has_causes(score)
+    assert discovery_power.has_causes(discovery_power.score_units([unit(c) for c in nuts], nuts, cell_of))
+    rows = [{"task": "tire", "guard": g, "episodes": 300, "seconds": 1.0, "events": 4, "found": f, "extra": e}
+            for g, f, e in [("prequential", 4, 0), ("holdout", 4, 1), ("holdout", 2, 0)]]
+    summary = discovery_power.summarize(rows)
+    assert [(r["guard"], r["datasets"], r["with_causes"], r["extra_units"]) for r in summary] == [
+        ("holdout", 2, 0, 1), ("prequential", 1, 1, 0)]  # in bench/guard.py's order of guards
+
+
+def test_discovery_power_runs_on_a_tiny_dataset(tmp_path: Path) -> None:
+    from bench import discovery_power
+
+    out = tmp_path / "power.json"
+    assert discovery_power.main(["--tasks", "painting", "--layouts", "0", "--sizes", "2", "4", "--seeds", "0",
+                                 "--guards", "holdout", "prequential", "--cache", str(tmp_path / "data"),
+                                 "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["command"].startswith("python bench/discovery_power.py --tasks painting")
+    assert [(r["guard"], r["episodes"]) for r in doc["rows"]] == [
+        ("holdout", 2), ("prequential", 2), ("holdout", 4), ("prequential", 4)]
+    assert all(r["events"] == 1 and 0 <= r["found"] <= 1 for r in doc["rows"])
+    assert [(r["guard"], r["episodes"], r["datasets"]) for r in doc["summary"]] == [
+        ("holdout", 2, 1), ("holdout", 4, 1), ("prequential", 2, 1), ("prequential", 4, 1)]
