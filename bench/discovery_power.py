@@ -32,8 +32,8 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench.guard import GUARDS  # noqa: E402
-from bench.paper_delays import event_cells, exploration_data  # noqa: E402
-from bench.paper_runs import seeds_of  # noqa: E402
+from bench.paper_delays import add_cache_argument, event_cells, exploration_data  # noqa: E402
+from bench.paper_runs import prefix, seeds_of  # noqa: E402
 from model.discovery import DiscoveryConfig, discover  # noqa: E402
 from model.memory import MemoryUnit  # noqa: E402
 from simulator.scripted import ScriptedPolicy  # noqa: E402
@@ -45,8 +45,9 @@ def score_units(units: Sequence[MemoryUnit], events: Sequence[Cell],
                 cell_of: Callable[[np.ndarray], Cell]) -> dict[str, int]:
     """How many event cells carry a unit of the reward, and how many of its units sit elsewhere."""
     cells = [tuple(int(v) for v in cell_of(np.asarray(u.center))) for u in units if u.target == "reward"]
+    event_set = {tuple(e) for e in events}
     return {"events": len(events), "found": sum(1 for e in events if tuple(e) in cells),
-            "extra": sum(1 for c in cells if c not in {tuple(e) for e in events})}
+            "extra": sum(1 for c in cells if c not in event_set)}
 
 
 def has_causes(score: dict[str, int]) -> bool:
@@ -82,9 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sizes", nargs="+", type=int, default=[50, 100, 150, 200, 250, 300, 600])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="benchmark seeds")
     parser.add_argument("--guards", nargs="+", choices=list(GUARDS), default=["holdout", "prequential"])
-    parser.add_argument("--cache", type=Path, nargs="+", default=[REPO / "bench" / "results" / "paper-power" / "data"],
-                        help="NPZ caches of collected datasets (bench/paper.py's naming: a run's data/ folder); "
-                             "a larger cached size is used by prefix, missing ones are collected into the first")
+    add_cache_argument(parser, REPO / "bench" / "results" / "paper-power" / "data")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "discovery-power.json")
     args = parser.parse_args(argv)
     rows = []
@@ -94,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for seed in args.seeds:
                 data = exploration_data(args.cache, task, layout, max(args.sizes), seeds_of(seed)["train"])
                 for size in args.sizes:
-                    train = data.subset(np.arange(min(size, data.n_episodes)))
+                    train = prefix(data, size)
                     for guard in args.guards:
                         started = time.perf_counter()
                         graph = discover(train, DiscoveryConfig(seed=seed, **GUARDS[guard]))

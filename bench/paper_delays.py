@@ -54,6 +54,13 @@ def exploration_data(caches: Sequence[Path], task: str, layout: int, episodes: i
     return prefix(cached_dataset(cache, task, layout, size, seed), episodes)
 
 
+def add_cache_argument(parser: argparse.ArgumentParser, default: Path) -> None:
+    """``--cache``: the NPZ caches :func:`exploration_data` reads, ``default`` first."""
+    parser.add_argument("--cache", type=Path, nargs="+", default=[default],
+                        help="NPZ caches of collected datasets (bench/paper.py's naming: a run's data/ folder); "
+                             "a larger cached size is used by prefix, missing ones are collected into the first")
+
+
 def event_cells(task: str, layout: int) -> tuple[tuple[int, int, int], ...]:
     """The cells whose visit latches the hidden state: the bucket (painting), the four nuts (tire)."""
     spec = get_task(task).layouts[layout].spec
@@ -141,9 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=600, help="exploration episodes per layout")
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed (its training stream)")
     parser.add_argument("--windows", nargs="+", type=int, default=[10, 25, 50, 75])
-    parser.add_argument("--cache", type=Path, nargs="+", default=[REPO / "bench" / "results" / "paper-delays" / "data"],
-                        help="NPZ caches of collected datasets (bench/paper.py's naming: a run's data/ folder); "
-                             "a larger cached size is used by prefix, missing ones are collected into the first")
+    add_cache_argument(parser, REPO / "bench" / "results" / "paper-delays" / "data")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "paper-delays.json")
     args = parser.parse_args(argv)
     rows = []

@@ -467,9 +467,9 @@ def discover(
     config = config or DiscoveryConfig()
     mapper = mapper or SerialMapper()
     rng = np.random.default_rng(config.seed)
-    average = config.smoothing == "average"
     estimator: Estimator = make_estimator(config.estimator, kde_bandwidth=config.kde_bandwidth,
-                                          kde_max_points=config.kde_max_points, average_smoothing=average)
+                                          kde_max_points=config.kde_max_points,
+                                          average_smoothing=config.smoothing == "average")
     feats = _features(dataset, config)
     fit_steps, val_steps = _split_episodes(dataset, config.holdout_fraction, rng)
     variables = [a.name for a in dataset.attributes] + [REWARD]
@@ -483,11 +483,8 @@ def discover(
     for index, var in enumerate(variables):
         x = feats.targets[var]
         if config.select_parents:
-            # Structure by the counts score for either estimator: its held-out scores are exact
-            # and cheap, while the KDE's come from a subsample with a wide standard error.
             parents = _select_parents(
-                dataset, CountsEstimator(average_smoothing=average), x, feats, candidates_of_parents, fit_steps,
-                val_steps, config
+                dataset, _structure_estimator(config), x, feats, candidates_of_parents, fit_steps, val_steps, config
             )
         else:
             parents = list(candidates_of_parents)
@@ -613,8 +610,7 @@ def _explain_variable(task: VariableTask, report: Callable[[float, str], None]) 
         # below the threshold (tire, 300 episodes: few steps have all four nuts latched)
         # although the reward still depends on it, and a needless parent costs little.
         fixed = [column for _, column in found]
-        counts = CountsEstimator(average_smoothing=config.smoothing == "average")
-        reselected = _select_parents(ctx.dataset, counts, feats.targets[var], feats,
+        reselected = _select_parents(ctx.dataset, _structure_estimator(config), feats.targets[var], feats,
                                      candidates_of_parents, ctx.fit_steps, ctx.val_steps, config, fixed=fixed,
                                      start=markov)
         if set(reselected) != set(markov):
@@ -802,6 +798,12 @@ def _whole_entropy(estimator: Estimator, x: np.ndarray, columns: list[ParentColu
     return estimator.prepare(x, columns, np.arange(x.shape[0]), np.random.default_rng([seed, 7])).entropy()
 
 
+def _structure_estimator(config: DiscoveryConfig) -> CountsEstimator:
+    """The score Markov parents are selected by, for either estimator: the counts' held-out scores
+    are exact and cheap, while the KDE's come from a subsample with a wide standard error."""
+    return CountsEstimator(average_smoothing=config.smoothing == "average")
+
+
 def _select_parents(
     ds: Dataset, estimator: Estimator, x: np.ndarray, feats: _Features, names: list[str], fit: np.ndarray,
     val: np.ndarray, config: DiscoveryConfig, fixed: Sequence[ParentColumn] = (), start: Sequence[str] = (),
@@ -812,12 +814,11 @@ def _select_parents(
     chosen = list(start)
     prequential = config.guard == "prequential"
     blocks = _episode_blocks(ds, config.prequential_blocks, config.seed) if prequential else []
-    every = np.arange(x.shape[0])
+    seen = np.arange(x.shape[0]) if prequential else fit  # the steps the parents' evidence comes from
     while True:
         current = list(fixed) + [feats.parents[p] for p in chosen]
-        seen = every if prequential else fit
         if plugin_conditional_entropy(x[seen], group_ids([c.codes[seen] for c in current], seen.shape[0])) <= 1e-12:
-            break  # X is already a function of the chosen parents on the fit episodes
+            break  # X is already a function of the chosen parents on those steps
         scores = {}
         for name in names:
             if name not in chosen:
