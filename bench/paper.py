@@ -107,6 +107,9 @@ class PaperConfig:
     a2c: dict[str, Any] = field(default_factory=dict)
     discovery: dict[str, Any] = field(default_factory=dict)
     """Options of the proposed method's discovery (``DiscoveryConfig`` fields; its seed is the cell's)."""
+    fit: dict[str, Any] = field(default_factory=dict)
+    """Options of the proposed method's DBN fit (``FitConfig`` fields; ``max_epochs`` and the seed are the
+    grid's and the cell's)."""
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -128,7 +131,7 @@ def setup_of(config: PaperConfig) -> Any:
                  max_epochs=config.max_epochs, cem=cem, weightings=config.weightings, selection=config.selection,
                  validation_episodes=config.validation_episodes, oracle=config.oracle,
                  proposed_cem=config.proposed_cem, ppo=config.ppo, a2c=config.a2c,
-                 discovery=config.discovery)
+                 discovery=config.discovery, fit=config.fit)
 
 
 def log(message: str) -> None:
@@ -428,6 +431,8 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     parser.add_argument("--modelfree-max-steps", type=int, default=None)
     parser.add_argument("--discovery", type=json.loads, default=None, metavar="JSON",
                         help='options of the proposed method\'s discovery, e.g. \'{"guard": "crossfit"}\'')
+    parser.add_argument("--fit", type=json.loads, default=None, metavar="JSON",
+                        help='options of the proposed method\'s DBN fit, e.g. \'{"reward_early_stopping": false}\'')
     parser.add_argument("--no-proposed-cem", action="store_true",
                         help="plan the proposed method with value iteration only (not also with CEM)")
     parser.add_argument("--workers", type=int, default=None,
@@ -439,7 +444,7 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
         "methods": args.methods, "test_episodes": args.test_episodes, "held_out_episodes": args.held_out_episodes,
         "max_epochs": args.max_epochs, "cem_samples": args.cem_samples, "cem_iterations": args.cem_iterations,
         "weightings": args.weightings, "selection": args.selection,
-        "validation_episodes": args.validation_episodes, "discovery": args.discovery,
+        "validation_episodes": args.validation_episodes, "discovery": args.discovery, "fit": args.fit,
         "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
     for k in ("tasks", "layouts", "sizes", "seeds", "methods", "weightings"):
         if k in overrides:
@@ -455,12 +460,22 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
             DiscoveryConfig.from_json({**config.discovery, "seed": 0})
         except ConfigError as exc:
             parser.error(f"--discovery: {exc}")
+    if config.fit:
+        from model.dbn import FitConfig
+        from model.errors import ConfigError
+
+        if {"seed", "max_epochs"} & set(config.fit):
+            parser.error("--fit: seed and max_epochs are the cell's and --max-epochs'")
+        try:
+            FitConfig.from_json(config.fit)
+        except ConfigError as exc:
+            parser.error(f"--fit: {exc}")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
     return config, out, args.plots, max(1, workers)
 
 
-LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}}
+LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}, "fit": {}}
 """Options added since the first runs, with the value those runs used (their config.json lacks them)."""
 
 

@@ -79,6 +79,8 @@ class Setup:
     """Overrides of the A2C settings (:func:`a2c_settings`)."""
     discovery: Mapping[str, Any] = field(default_factory=dict)
     """Options of the proposed method's :class:`DiscoveryConfig` (the seed is the cell's)."""
+    fit: Mapping[str, Any] = field(default_factory=dict)
+    """Options of the proposed method's :class:`FitConfig` (``max_epochs`` and the seed are set here)."""
 
     def __post_init__(self) -> None:
         if self.selection not in SELECTIONS:
@@ -223,7 +225,7 @@ def run_proposed(task: str, layout: int, train: Dataset, held_out: Dataset, setu
     graph = discover(train, DiscoveryConfig.from_json({**setup.discovery, "seed": seed}))
     seconds["discover"] = time.perf_counter() - t
     t = time.perf_counter()
-    model = fit_dbn(train, graph, FitConfig(max_epochs=setup.max_epochs, seed=seed))
+    model = fit_dbn(train, graph, FitConfig.from_json({**setup.fit, "max_epochs": setup.max_epochs, "seed": seed}))
     seconds["fit"] = time.perf_counter() - t
     preds = model.predict(list(held_out.episodes()))
     probs = np.concatenate([p.reward_probs for p in preds])

@@ -125,6 +125,11 @@ class FitConfig:
     heteroscedastic: bool = False
     """Networks also predict the Normal scales (per input); by default each Normal factor learns one scale
     per coordinate, which keeps the mean's gradient from being discounted where the fit is still poor."""
+    reward_early_stopping: bool = True
+    """Early-stop the reward factor on its held-out log-likelihood, as every other factor. ``False``
+    trains it for ``max_epochs``: with a handful of rewarded steps, held-out ones reached from
+    (state, action) pairs never rewarded in training can cost a net that fits the training ones more
+    than one that predicts the base rate everywhere, and the stop keeps the latter (no goal to plan to)."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -991,6 +996,7 @@ def fit_dbn(dataset: Dataset, graph: CausalGraph, config: FitConfig | None = Non
     rng = np.random.default_rng(config.seed)
     n = feats.shape[0]
     sites = [f.site for f in layout.factors]
+    reward_site = layout.factors[-1].site
     train_losses: list[float] = []
     val_losses: list[float] = []
     # The factors have disjoint parameters and the log-likelihood is their sum, so each factor keeps
@@ -1016,7 +1022,8 @@ def fit_dbn(dataset: Dataset, graph: CausalGraph, config: FitConfig | None = Non
         if val is not None:
             val_losses.append(float(sum(scores.values())))
         for i, site in enumerate(sites):
-            if scores[site] < best_loss[site] - 1e-6:
+            trained_to_cap = site == reward_site and not config.reward_early_stopping
+            if scores[site] < best_loss[site] - 1e-6 or trained_to_cap:
                 best_loss[site], best_epoch[site] = scores[site], epoch
                 best_state[i] = {k: v.clone() for k, v in net.nets[i].state_dict().items()}
         progress("fit", epoch / config.max_epochs,

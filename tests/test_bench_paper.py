@@ -297,6 +297,28 @@ def test_discovery_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyP
         paper.parse(["--discovery", '{"guard": "sometimes"}'])
 
 
+def test_fit_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyPatch) -> None:
+    config, *_ = paper.parse(["--quick", "--max-epochs", "7", "--fit", '{"reward_early_stopping": false}'])
+    assert config.fit == {"reward_early_stopping": False}
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fit_dbn(train, graph, fit_config):
+        seen.append(fit_config)
+        raise Stop
+
+    monkeypatch.setattr(runs, "discover", lambda train, discovery_config: None)
+    monkeypatch.setattr(runs, "fit_dbn", fit_dbn)
+    with pytest.raises(Stop):
+        runs.run_proposed("painting", 0, None, None, paper.setup_of(config), seed=5)  # type: ignore[arg-type]
+    assert (seen[0].reward_early_stopping, seen[0].max_epochs, seen[0].seed) == (False, 7, 5)
+    for bad in ('{"patience_of_job": 3}', '{"seed": 1}', '{"max_epochs": 9}'):
+        with pytest.raises(SystemExit):
+            paper.parse(["--fit", bad])
+
+
 def test_quick_is_smaller_than_full_in_every_dimension() -> None:
     quick, full = paper.QUICK, paper.FULL
     assert len(quick.layouts) < len(full.layouts) and len(quick.sizes) < len(full.sizes)

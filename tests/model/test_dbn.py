@@ -228,6 +228,42 @@ def test_fit_reports_progress_and_uses_an_episode_split() -> None:
     assert set(train).isdisjoint(held) and len(train) + len(held) == 20
 
 
+def _rare_reward_data(n_episodes: int, seed: int) -> Dataset:
+    """A walk on 0..5; reward 1 for action 0 at cell 2, except in the fit's held-out episodes, where it
+    comes for action 2 at cell 4 instead: a pair never rewarded in the training episodes."""
+    _, held = split_episodes(n_episodes, 0.2, seed)
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for e in range(n_episodes):
+        actions = rng.integers(0, 3, size=30)
+        x = np.zeros((31, 1))
+        for t, a in enumerate(actions):
+            x[t + 1, 0] = np.clip(x[t, 0] + (a - 1), 0, 5)
+        goal = (4.0, 2) if e in held else (2.0, 0)
+        rewards = ((x[:-1, 0] == goal[0]) & (actions == goal[1]) & (rng.random(30) < 0.3)).astype(float)
+        episodes.append(Episode({"x": x}, actions, rewards))
+    return Dataset.from_episodes("rare", [AttributeSpec("x", 1)], ActionSpace("discrete", n=3), episodes)
+
+
+def test_reward_factor_can_be_trained_to_the_epoch_cap() -> None:
+    data = _rare_reward_data(40, seed=0)
+    graph = CausalGraph([Variable("x", "attribute", ("x", "action"), 1), Variable("action", "action", ()),
+                         Variable("reward", "reward", ("x", "action"))], [], {})
+    base = {"max_epochs": 60, "hidden": 16, "patience": 5, "batch_size": 64, "seed": 0}
+    stopped = fit_dbn(data, graph, FitConfig(**base))
+    capped = fit_dbn(data, graph, FitConfig(**base, reward_early_stopping=False))
+    assert stopped.fit_report is not None and capped.fit_report is not None
+    # the held-out rewards sit where training never saw one, so the default stops the reward early ...
+    assert stopped.fit_report.best_epochs["reward"] < 60
+    assert capped.fit_report.epochs == 60 and capped.fit_report.best_epochs["reward"] == 60
+    # ... and keeps a net that has not learned the training rewards; the capped one has
+    def p_reward(model: DBNModel) -> float:
+        step = model.predict_step(model.reset({"x": np.array([2.0])}), np.array([0]))
+        return float(step.positive_probability()[0])
+    assert p_reward(capped) > 0.2 > p_reward(stopped)
+    assert FitConfig.from_json({"reward_early_stopping": False}).reward_early_stopping is False
+
+
 def test_continuous_rewards_get_a_normal_factor() -> None:
     rng = np.random.default_rng(0)
     episodes = []
