@@ -996,7 +996,8 @@ def fit_dbn(dataset: Dataset, graph: CausalGraph, config: FitConfig | None = Non
     rng = np.random.default_rng(config.seed)
     n = feats.shape[0]
     sites = [f.site for f in layout.factors]
-    reward_site = layout.factors[-1].site
+    # with reward_early_stopping off, the reward factor keeps every epoch's weights (its last)
+    exempt_site = None if config.reward_early_stopping else model._reward_factor.site
     train_losses: list[float] = []
     val_losses: list[float] = []
     # The factors have disjoint parameters and the log-likelihood is their sum, so each factor keeps
@@ -1022,8 +1023,7 @@ def fit_dbn(dataset: Dataset, graph: CausalGraph, config: FitConfig | None = Non
         if val is not None:
             val_losses.append(float(sum(scores.values())))
         for i, site in enumerate(sites):
-            trained_to_cap = site == reward_site and not config.reward_early_stopping
-            if scores[site] < best_loss[site] - 1e-6 or trained_to_cap:
+            if scores[site] < best_loss[site] - 1e-6 or site == exempt_site:
                 best_loss[site], best_epoch[site] = scores[site], epoch
                 best_state[i] = {k: v.clone() for k, v in net.nets[i].state_dict().items()}
         progress("fit", epoch / config.max_epochs,
