@@ -452,28 +452,31 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     if args.no_proposed_cem:
         overrides["proposed_cem"] = False
     config = replace(config, **overrides)
-    if config.discovery:
-        from model.discovery import DiscoveryConfig
-        from model.errors import ConfigError
+    from model.dbn import FitConfig
+    from model.discovery import DiscoveryConfig
 
-        try:
-            DiscoveryConfig.from_json({**config.discovery, "seed": 0})
-        except ConfigError as exc:
-            parser.error(f"--discovery: {exc}")
-    if config.fit:
-        from model.dbn import FitConfig
-        from model.errors import ConfigError
-
-        if {"seed", "max_epochs"} & set(config.fit):
-            parser.error("--fit: seed and max_epochs are the cell's and --max-epochs'")
-        try:
-            FitConfig.from_json(config.fit)
-        except ConfigError as exc:
-            parser.error(f"--fit: {exc}")
+    _check_options(parser, "--discovery", config.discovery, DiscoveryConfig, reserved=("seed",),
+                   owner="the cell's")
+    _check_options(parser, "--fit", config.fit, FitConfig, reserved=("seed", "max_epochs"),
+                   owner="the cell's and --max-epochs'")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
     return config, out, args.plots, max(1, workers)
 
+
+def _check_options(parser: argparse.ArgumentParser, flag: str, options: dict[str, Any], config_class: Any,
+                   reserved: tuple[str, ...], owner: str) -> None:
+    """Refuse, as a usage error, ``--discovery``/``--fit`` options the config class rejects, and the fields the
+    grid sets itself (a seed in the JSON would otherwise be silently replaced by the cell's)."""
+    from model.errors import ConfigError
+
+    taken = sorted(set(reserved) & set(options))
+    if taken:
+        parser.error(f"{flag}: {', '.join(taken)} {'is' if len(taken) == 1 else 'are'} {owner}")
+    try:
+        config_class.from_json({**options, "seed": 0})
+    except ConfigError as exc:
+        parser.error(f"{flag}: {exc}")
 
 LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}, "fit": {}}
 """Options added since the first runs, with the value those runs used (their config.json lacks them)."""

@@ -293,8 +293,9 @@ def test_discovery_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyP
     with pytest.raises(Stop):
         runs.run_proposed("painting", 0, None, None, paper.setup_of(config), seed=5)  # type: ignore[arg-type]
     assert (seen[0].guard, seen[0].guard_folds, seen[0].seed) == ("crossfit", 3, 5)
-    with pytest.raises(SystemExit):
-        paper.parse(["--discovery", '{"guard": "sometimes"}'])
+    for bad in ('{"guard": "sometimes"}', '{"seed": 1}'):  # the seed is the cell's, not silently replaced
+        with pytest.raises(SystemExit):
+            paper.parse(["--discovery", bad])
 
 
 def test_fit_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyPatch) -> None:
