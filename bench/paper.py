@@ -30,6 +30,7 @@ import shlex
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -163,6 +164,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
     torch.set_num_threads(1)
     store = CellStore(out)
     setup = setup_of(config)
+    cpu = cpu_name()
     streams = seeds_of(seed)
     keys = [CellKey(m, task, layout, n, seed) for m in config.methods for n in config.sizes]
     missing = store.missing(keys)
@@ -183,6 +185,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
             else:
                 result = run_baseline(method, task, layout, train, held_out, setup, seed)
             result["cell_seconds"] = time.perf_counter() - started
+            result["cpu"] = cpu
             store.write(key, result)
             counts["run"] += 1
             log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
@@ -196,6 +199,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
         started = time.perf_counter()
         for size, result in run_modelfree(method, task, layout, seed, todo, setup).items():
             result["cell_seconds"] = time.perf_counter() - started
+            result["cpu"] = cpu
             store.write(CellKey(method, task, layout, size, seed), result)
             counts["run"] += 1
             log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
@@ -214,15 +218,20 @@ def summary_line(result: dict[str, Any]) -> str:
 
 
 # -- aggregation, tables and plots -----------------------------------------------------------------
-def machine() -> dict[str, Any]:
-    cpu = ""
+def cpu_name() -> str:
+    """The CPU's model name (``""`` where /proc/cpuinfo is unreadable). Cells record it: float kernels differ
+    between CPU families, so a baseline's gradient-trained model, and a marginal cell, can differ across them."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return ""
+
+
+def machine() -> dict[str, Any]:
+    cpu = cpu_name()
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
                                 check=False).stdout.strip()
@@ -260,6 +269,7 @@ def aggregate(config: PaperConfig, out: Path) -> dict[str, Any]:
         "first_95": reach,
         "max_steps": max_steps,
         "train_seconds": train_mean,
+        "cell_cpus": dict(sorted(Counter(cell.get("cpu", "unrecorded") for cell in cells).items())),
     }
 
 
@@ -273,6 +283,9 @@ def markdown(summary: dict[str, Any]) -> str:
                  f"{summary['cells']['expected']} cells" + (
                      f" (model-free methods only up to {cfg['modelfree_max_steps']} steps)."
                      if cfg.get("modelfree_max_steps") else "."))
+    cpus = summary.get("cell_cpus") or {}
+    if cpus:
+        lines.append("Cells by CPU: " + "; ".join(f"{cpu} {n}" for cpu, n in cpus.items()) + ".")
     lines.append("")
     # per task, the largest size any method has a reward table for (merged runs may differ by task)
     largest = {task: max((int(n) for by_size in summary["reward"].get(task, {}).values() for n in by_size),

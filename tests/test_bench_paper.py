@@ -163,11 +163,17 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     store.path(CellKey("a2c", "painting", 0, 3, 0)).unlink()
     assert paper.run_grid(config, tmp_path) == {"run": 2, "skipped": 10}
     assert sorted(calls) == [("a2c", 0, (3,), 0), ("lstm", 1, 5, 0)]
+    # Every cell names the CPU it ran on; one written before cells did counts as unrecorded.
+    legacy = store.read(CellKey("proposed", "painting", 0, 3, 0))
+    assert legacy.pop("cpu") == paper.cpu_name()
+    store.write(CellKey("proposed", "painting", 0, 3, 0), legacy)
     summary = paper.aggregate(config, tmp_path)
     assert summary["cells"] == {"expected": 12, "found": 12}
+    assert summary["cell_cpus"] == {paper.cpu_name(): 11, "unrecorded": 1}
     assert summary["first_95"]["painting"]["proposed"] is not None
     text = paper.markdown(summary)
     assert "| painting r=1 | 1.00 / 1.00 | 1.00 / 1.00 |" in text
+    assert f"Cells by CPU: {paper.cpu_name()} 11; unrecorded 1." in text
     written = paper.plot(summary, lambda task: tmp_path / f"{task}.png")
     assert Path(written[0]).read_bytes()[:4] == b"\x89PNG"
 
