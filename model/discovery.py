@@ -820,12 +820,14 @@ def _select_parents(
         if plugin_conditional_entropy(x[seen], group_ids([c.codes[seen] for c in current], seen.shape[0])) <= 1e-12:
             break  # X is already a function of the chosen parents on those steps
         scores = {}
+        current_scores = _prequential_scores(estimator, x, current, blocks, config.seed) if prequential else None
         for name in names:
             if name not in chosen:
                 after = current + [feats.parents[name]]
                 if prequential:
                     # Lax, as parent_significance: the union bound over the candidates alone.
-                    evidence = _prequential_evidence(estimator, x, current, after, blocks, config.seed)
+                    evidence = _prequential_evidence(estimator, x, current, after, blocks, config.seed,
+                                                     before_scores=current_scores)
                     if evidence > math.log(len(names)):
                         scores[name] = evidence
                     continue
@@ -849,22 +851,33 @@ def _heldout_gain(
 
 def _prequential_evidence(
     estimator: Estimator, x: np.ndarray, before: list[ParentColumn], after: list[ParentColumn],
-    blocks: list[np.ndarray], seed: int,
+    blocks: list[np.ndarray], seed: int, before_scores: Sequence[HeldoutScore] | None = None,
 ) -> float:
     """Log likelihood ratio of ``after`` over ``before`` parents, each block of steps predicted from
     the blocks before it (prequential, Dawid 1984): the sum over blocks 2.. of the drop in log loss.
 
     ``before`` is given a latch that never fires, so that both sides have the same back-off levels:
     a level re-smooths the one before it, and with averaged strengths that alone predicts a little
-    better on every step (noisy moves: ~20 nats for a unit that explains nothing)."""
-    before = [*before, _never_column(x.shape[0])]
+    better on every step (noisy moves: ~20 nats for a unit that explains nothing).
+    ``before_scores``: ``_prequential_scores(estimator, x, before, blocks, seed)``, where several
+    ``after`` sets are compared with one ``before`` (parent selection): computed once, not per candidate."""
+    if before_scores is None:
+        before_scores = _prequential_scores(estimator, x, before, blocks, seed)
     total = 0.0
     for k in range(1, len(blocks)):
-        past = np.concatenate(blocks[:k])
-        a = estimator.heldout(x, before, past, blocks[k], seed)
-        b = estimator.heldout(x, after, past, blocks[k], seed)
+        a = before_scores[k - 1]
+        b = estimator.heldout(x, after, np.concatenate(blocks[:k]), blocks[k], seed)
         total += float((a.weights * (a.losses - b.losses)).sum())
     return total
+
+
+def _prequential_scores(
+    estimator: Estimator, x: np.ndarray, before: list[ParentColumn], blocks: list[np.ndarray], seed: int,
+) -> list[HeldoutScore]:
+    """The ``before`` side of ``_prequential_evidence``, with its never-firing latch: one held-out
+    score per block 2.., fitted on the blocks before it."""
+    before = [*before, _never_column(x.shape[0])]
+    return [estimator.heldout(x, before, np.concatenate(blocks[:k]), blocks[k], seed) for k in range(1, len(blocks))]
 
 
 def _ball_count(ds: Dataset, feats: _Features) -> int:

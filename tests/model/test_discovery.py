@@ -181,6 +181,7 @@ def test_the_prequential_evidence_is_the_sum_of_block_by_block_held_out_gains() 
         _memory_column,
         _never_column,
         _prequential_evidence,
+        _prequential_scores,
     )
     from model.entropy import CountsEstimator
     from model.memory import MemoryUnit
@@ -205,6 +206,9 @@ def test_the_prequential_evidence_is_the_sum_of_block_by_block_held_out_gains() 
     assert evidence > 10  # the bucket: many nats on 60 episodes
     never = _prequential_evidence(estimator, x, base, [*base, _never_column(x.shape[0])], blocks, 1)
     assert never == pytest.approx(0.0, abs=1e-9)  # a latch that carries nothing earns nothing
+    # Parent selection scores the side before once for every candidate: the same evidence, to the bit.
+    shared = _prequential_scores(estimator, x, base, blocks, 1)
+    assert _prequential_evidence(estimator, x, base, [*base, unit], blocks, 1, before_scores=shared) == evidence
 
 
 def test_the_ball_count_is_centres_times_radii_per_attribute() -> None:
