@@ -561,3 +561,31 @@ def test_discovery_power_runs_on_a_tiny_dataset(tmp_path: Path) -> None:
     assert all(r["events"] == 1 and 0 <= r["found"] <= 1 for r in doc["rows"])
     assert [(r["guard"], r["episodes"], r["datasets"]) for r in doc["summary"]] == [
         ("holdout", 2, 1), ("holdout", 4, 1), ("prequential", 2, 1), ("prequential", 4, 1)]
+
+
+def test_two_runs_are_compared_cell_by_cell(tmp_path: Path, capsys) -> None:
+    from bench import paper_compare
+
+    def cell(successes: int, cpu: str | None) -> dict:
+        result = {**fake_result(300), "success": {"cem": {"successes": successes, "episodes": 50,
+                                                          "rate": successes / 50}, "cem_oracle": None}}
+        return {**result, "cpu": cpu} if cpu else result
+
+    a, b = CellStore(tmp_path / "a"), CellStore(tmp_path / "b")
+    for layout, (left, right) in enumerate(((7, 7), (7, 2), (0, 0))):
+        a.write(CellKey("markov_mlp", "painting", layout, 300, 0), cell(left, None))
+        b.write(CellKey("markov_mlp", "painting", layout, 300, 0), cell(right, "AMD EPYC"))
+    a.write(CellKey("gru", "painting", 0, 300, 0), cell(1, None))  # in one directory only: not compared
+    result = paper_compare.compare(tmp_path / "a", tmp_path / "b")
+    assert [row["same"] for row in result["rows"]] == [True, False, True]
+    assert result["summary"] == {"cells": 3, "same_cells": 2, "variants": 3, "differing_variants": 1,
+                                 "mean_abs_rate_difference": pytest.approx(0.1 / 3)}
+    assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--json", str(tmp_path / "c.json")]) == 0
+    out = capsys.readouterr().out
+    assert "| markov_mlp__painting__l1__n300__s0 | unrecorded / AMD EPYC | cem 7/50 → 2/50 | 1.00/1.00 / 1.00/1.00 |" \
+        in out
+    assert "2 of 3 cells the same to the episode in every variant; 1 of 3 variants differ" in out
+    assert json.loads((tmp_path / "c.json").read_text())["summary"]["cells"] == 3
+    assert paper_compare.compare(tmp_path / "a", tmp_path / "b", ["gru"])["rows"] == []
+    with pytest.raises(SystemExit):
+        paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--methods", "gru"])  # nothing shared
