@@ -6,7 +6,8 @@
 Copies every cell (of ``--methods`` only, if given) into ``--out``/cells, writes its
 ``config.json`` (the runs' configuration with the union of their grids), then ``<out>.json`` and
 ``<out>.md`` and the plots ``docs/img/results_<name>_<task>.png`` exactly as ``bench/paper.py``
-aggregates a run. The aggregate counts the cells the union grid expects and those found.
+aggregates a run. The aggregate counts the cells the union grid expects and those found, and lists
+every run's machine (``machines``) and command (``runs``).
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
                 shutil.copy(cell, args.out / "cells" / cell.name)
     summary = aggregate(config, args.out)
     runs = [run.parent / f"{run.name}.json" for run in args.runs]
-    summary["machine"] = json.loads(runs[0].read_text())["machine"] if runs[0].exists() else None
+    # Each run's own machine (the runs may have run on different CPUs; cell_cpus counts the cells by CPU).
+    summary["machines"] = [json.loads(r.read_text()).get("machine") for r in runs if r.exists()]
     summary["runs"] = [json.loads(r.read_text())["run"] for r in runs if r.exists()]
     name = args.out.name.replace("-", "_")
     summary["plots"] = plot(summary, lambda task: args.plots / f"results_{name}_{task}.png")

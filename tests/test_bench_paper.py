@@ -275,6 +275,8 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     assert list(summary["curves"]["painting"]) == ["gru+cem"]
     (point,) = summary["curves"]["painting"]["gru+cem"]
     assert (point["mean"], point["seeds"]) == (pytest.approx(0.375), 2)
+    assert summary["cell_cpus"] == {"unrecorded": 2}
+    assert summary["machines"] == []  # the runs here have no aggregate JSON of their own
     assert sorted(p.name for p in (out / "cells").iterdir()) == [
         "gru__painting__l0__n3__s0.json", "gru__painting__l0__n3__s1.json"]
     assert json.loads((out / "config.json").read_text())["seeds"] == [0, 1]
