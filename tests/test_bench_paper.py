@@ -267,6 +267,7 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
         for method, rate in rates.items():
             CellStore(tmp_path / name).write(CellKey(method, "painting", 0, 3, config.seeds[0]),
                                              {**fake_result(300), "success": {"cem": {"rate": rate}}})
+        (tmp_path / f"{name}.json").write_text(json.dumps({"machine": {"cpu": f"cpu of {name}"}, "run": {}}))
     out = tmp_path / "merged"
     paper_merge.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out), "--methods", "gru",
                       "--plots", str(tmp_path / "img")])
@@ -276,7 +277,7 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     (point,) = summary["curves"]["painting"]["gru+cem"]
     assert (point["mean"], point["seeds"]) == (pytest.approx(0.375), 2)
     assert summary["cell_cpus"] == {"unrecorded": 2}
-    assert summary["machines"] == []  # the runs here have no aggregate JSON of their own
+    assert summary["machines"] == [{"cpu": "cpu of a"}, {"cpu": "cpu of b"}]
     assert sorted(p.name for p in (out / "cells").iterdir()) == [
         "gru__painting__l0__n3__s0.json", "gru__painting__l0__n3__s1.json"]
     assert json.loads((out / "config.json").read_text())["seeds"] == [0, 1]
