@@ -63,10 +63,20 @@ def main(argv: list[str] | None = None) -> int:
             if cell.name.split("__")[0] in merged["methods"]:
                 shutil.copy(cell, args.out / "cells" / cell.name)
     summary = aggregate(config, args.out)
-    runs = [run.parent / f"{run.name}.json" for run in args.runs]
-    # Each run's own machine (the runs may have run on different CPUs; cell_cpus counts the cells by CPU).
-    summary["machines"] = [json.loads(r.read_text()).get("machine") for r in runs if r.exists()]
-    summary["runs"] = [json.loads(r.read_text())["run"] for r in runs if r.exists()]
+    # Each run's own machine and command (the runs may have run on different CPUs: cell_cpus counts the
+    # cells by CPU); a run that is itself a merge contributes the runs it lists.
+    summary["machines"], summary["runs"] = [], []
+    for run in args.runs:
+        path = run.parent / f"{run.name}.json"
+        if not path.exists():
+            continue
+        doc = json.loads(path.read_text())
+        if "run" in doc:
+            summary["machines"].append(doc.get("machine"))
+            summary["runs"].append(doc["run"])
+        else:
+            summary["machines"] += doc.get("machines", [doc.get("machine")])
+            summary["runs"] += doc.get("runs", [])
     name = args.out.name.replace("-", "_")
     summary["plots"] = plot(summary, lambda task: args.plots / f"results_{name}_{task}.png")
     (args.out.parent / f"{args.out.name}.json").write_text(json.dumps(summary, indent=1))

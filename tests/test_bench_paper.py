@@ -278,6 +278,12 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     assert (point["mean"], point["seeds"]) == (pytest.approx(0.375), 2)
     assert summary["cell_cpus"] == {"unrecorded": 2}
     assert summary["machines"] == [{"cpu": "cpu of a"}, {"cpu": "cpu of b"}]
+    # A merge merges again: its runs and machines are those it lists.
+    paper_merge.main([str(out), str(tmp_path / "a"), "--out", str(tmp_path / "again"),
+                      "--plots", str(tmp_path / "img")])
+    again = json.loads((tmp_path / "again.json").read_text())
+    assert again["cells"] == {"expected": 4, "found": 3}  # a's proposed cell; the merge kept gru only
+    assert again["machines"] == [{"cpu": "cpu of a"}, {"cpu": "cpu of b"}, {"cpu": "cpu of a"}]
     assert sorted(p.name for p in (out / "cells").iterdir()) == [
         "gru__painting__l0__n3__s0.json", "gru__painting__l0__n3__s1.json"]
     assert json.loads((out / "config.json").read_text())["seeds"] == [0, 1]
