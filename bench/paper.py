@@ -465,13 +465,16 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     if args.no_proposed_cem:
         overrides["proposed_cem"] = False
     config = replace(config, **overrides)
-    from model.dbn import FitConfig
-    from model.discovery import DiscoveryConfig
+    if config.discovery:  # imported only when needed: model.dbn brings in Pyro (~0.2 s)
+        from model.discovery import DiscoveryConfig
 
-    _check_options(parser, "--discovery", config.discovery, DiscoveryConfig, reserved=("seed",),
-                   owner="the cell's")
-    _check_options(parser, "--fit", config.fit, FitConfig, reserved=("seed", "max_epochs"),
-                   owner="the cell's and --max-epochs'")
+        _check_options(parser, "--discovery", config.discovery, DiscoveryConfig, reserved=("seed",),
+                       owner="the cell's")
+    if config.fit:
+        from model.dbn import FitConfig
+
+        _check_options(parser, "--fit", config.fit, FitConfig, reserved=("seed", "max_epochs"),
+                       owner="the cell's and --max-epochs'")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
     return config, out, args.plots, max(1, workers)
@@ -490,6 +493,7 @@ def _check_options(parser: argparse.ArgumentParser, flag: str, options: dict[str
         config_class.from_json({**options, "seed": 0})
     except ConfigError as exc:
         parser.error(f"{flag}: {exc}")
+
 
 LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}, "fit": {}}
 """Options added since the first runs, with the value those runs used (their config.json lacks them)."""

@@ -25,6 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from bench.paper_metrics import fmt_ratio  # noqa: E402
+
 
 def _successes(cell: Mapping[str, Any]) -> dict[str, tuple[int, int]]:
     """``{variant: (successes, episodes)}`` of every planner variant the cell was tested with."""
@@ -56,11 +58,11 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
             "same": all(ok_a.get(v) == ok_b.get(v) for v in variants),
             "reward_1": [_reward_one(left), _reward_one(right)],
         })
-    differing = [(v, pair) for row in rows for v, pair in row["success"].items() if pair[0] != pair[1]]
+    differing = sum(pair[0] != pair[1] for row in rows for pair in row["success"].values())
     deltas = [abs(p[0][0] / p[0][1] - p[1][0] / p[1][1]) for row in rows for p in row["success"].values()
               if p[0] is not None and p[1] is not None]
     summary = {"cells": len(rows), "same_cells": sum(row["same"] for row in rows),
-               "variants": len(deltas), "differing_variants": len(differing),
+               "variants": len(deltas), "differing_variants": differing,
                "mean_abs_rate_difference": sum(deltas) / len(deltas) if deltas else None}
     return {"a": str(a), "b": str(b), "rows": rows, "summary": summary}
 
@@ -70,17 +72,13 @@ def _pair(pair: Sequence[Any]) -> str:
     return shown[0] if pair[0] == pair[1] else f"{shown[0]} → {shown[1]}"
 
 
-def _ratio(value: float | None) -> str:
-    return "n/a" if value is None else f"{value:.2f}"
-
-
 def markdown(result: Mapping[str, Any]) -> str:
     lines = [f"A: `{result['a']}`, B: `{result['b']}`", "",
              "| cell | CPU (A / B) | successes (A → B) | reward 1 R/P (A / B) |", "|---|---|---|---|"]
     for row in result["rows"]:
         cpu = row["cpu"][0] if row["cpu"][0] == row["cpu"][1] else " / ".join(row["cpu"])
         success = "; ".join(f"{v} {_pair(p)}" for v, p in row["success"].items())
-        r1 = " / ".join(f"{_ratio(r)}/{_ratio(p)}" for r, p in row["reward_1"])
+        r1 = " / ".join(f"{fmt_ratio(r)}/{fmt_ratio(p)}" for r, p in row["reward_1"])
         lines.append(f"| {row['cell']} | {cpu} | {success} | {r1} |")
     s = result["summary"]
     mean = "n/a" if s["mean_abs_rate_difference"] is None else f"{s['mean_abs_rate_difference']:.3f}"
