@@ -42,7 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", type=Path, help="run directories of bench/paper.py")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--plots", type=Path, default=REPO / "docs" / "img")
-    parser.add_argument("--methods", nargs="+", default=None, help="merge only these methods' cells")
+    # choices: a run directory written after --methods (nargs="+" takes it) is refused by name
+    # instead of merged as a method that matches no cell.
+    parser.add_argument("--methods", nargs="+", default=None, choices=METHODS, metavar="METHOD",
+                        help=f"merge only these methods' cells (of {', '.join(METHODS)}); put it after the runs")
     args = parser.parse_args(argv)
     configs = [{**LEGACY_DEFAULTS, **json.loads((run / "config.json").read_text())} for run in args.runs]
     for run, doc in zip(args.runs[1:], configs[1:], strict=True):

@@ -325,6 +325,9 @@ class KDETarget:
         self._kernel = kernel * self._weights.unsqueeze(0)
         same = torch.from_numpy(values[:, None] == values[None, :]).to(DTYPE)
         self._same_kernel = self._kernel * same  # K_ij [x_j = x_i]
+        # Sums over j with pi_j = 1 for every j: the m = 0 sums are these minus the m = 1 sums.
+        self._den_all = self._kernel.sum(dim=1)  # (S,)
+        self._num_all = self._same_kernel.sum(dim=1)  # (S,)
         marginal = (self._weights.unsqueeze(1) * self._onehot).sum(0)
         self._prior = (marginal / marginal.sum())[values]
         self._smoothing = smoothing
@@ -334,12 +337,16 @@ class KDETarget:
         return self._h
 
     def entropy_with(self, bits: torch.Tensor) -> torch.Tensor:
-        bits = bits.to(DTYPE)
+        bits = bits.to(DTYPE)  # (K, S) soft memberships pi_kj of m = 1
+        # den[k, i] = sum_j K_ij pi_kj ; num[k, i] = sum_j K_ij pi_kj [x_j = x_i]  (m = 1)
+        den_on = bits @ self._kernel.T
+        num_on = bits @ self._same_kernel.T
+        # m = 0 weighs j by 1 - pi_kj: the all-ones sums minus the m = 1 sums, which halves the
+        # (K, S) x (S, S) products (float64: the difference loses nothing that matters here).
+        den_off = self._den_all - den_on
+        num_off = self._num_all - num_on
         total = torch.zeros(bits.shape[0], dtype=DTYPE)
-        for state in (bits, 1.0 - bits):  # m = 1 and m = 0, soft memberships (K, S)
-            # den[k, i] = sum_j K_ij pi_j ; num[k, i] = sum_j K_ij pi_j [x_j = x_i]
-            den = state @ self._kernel.T  # den[k, i] = sum_j K_ij pi_kj
-            num = state @ self._same_kernel.T  # num[k, i] = sum_j K_ij pi_kj [x_j = x_i]
+        for state, num, den in ((bits, num_on, den_on), (1.0 - bits, num_off, den_off)):
             p = (num + self._smoothing * self._prior) / (den + self._smoothing)
             total = total - (state * torch.log(p) * self._weights).sum(dim=1)
         return total / self._weights.sum()

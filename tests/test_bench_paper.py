@@ -287,6 +287,10 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     assert sorted(p.name for p in (out / "cells").iterdir()) == [
         "gru__painting__l0__n3__s0.json", "gru__painting__l0__n3__s1.json"]
     assert json.loads((out / "config.json").read_text())["seeds"] == [0, 1]
+    # --methods takes every word after it: a run written there is refused, not merged as a method.
+    with pytest.raises(SystemExit) as refused:
+        paper_merge.main(["--out", str(tmp_path / "bad"), "--methods", "gru", str(tmp_path / "a")])
+    assert refused.value.code == 2 and not (tmp_path / "bad").exists()
     paper.check_directory(dataclasses.replace(base, test_episodes=5, seeds=(2,)), tmp_path / "c")
     with pytest.raises(SystemExit, match="not one configuration"):
         paper_merge.main([str(tmp_path / "a"), str(tmp_path / "c"), "--out", str(tmp_path / "bad")])
