@@ -110,6 +110,13 @@ class DiscoveryConfig:
     evidence_nats: float = 3.0
     """``prequential`` guard: log likelihood ratio the units tried must earn beyond the log-count of the
     sets of balls they were chosen from (3 nats: a chance set passes with probability about e^-3)."""
+    ball_prior: Literal["uniform", "geometric"] = "uniform"
+    """``prequential`` guard: how its union bound spreads over the balls the search chooses from.
+    ``uniform``: each of the H balls (occupied cells times radii of 1 to the diagonal in whole cells)
+    costs log H. ``geometric``: a centre uniform over the occupied cells of every attribute, and a
+    radius of k whole cells with prior 2^-k, so a ball costs log(cells) + k log 2: local events, such
+    as touching one nut, pay less, wide ones more; the prior still sums to one, so a chance set passes
+    with the same probability."""
     restarts: int = 12
     """Random centres (drawn from the attribute's data distribution) per attribute and round."""
     cell_seeds: int = 6
@@ -140,6 +147,7 @@ class DiscoveryConfig:
             ("guard", self.guard in ("holdout", "crossfit", "prequential"),
              "must be 'holdout', 'crossfit' or 'prequential'"),
             ("evidence_nats", self.evidence_nats >= 0, "must be >= 0"),
+            ("ball_prior", self.ball_prior in ("uniform", "geometric"), "must be 'uniform' or 'geometric'"),
             ("smoothing", self.smoothing in ("select", "average"), "must be 'select' or 'average'"),
             ("prequential_blocks", self.prequential_blocks >= 2, "must be >= 2"),
             ("guard_folds", self.guard_folds >= 2, "must be >= 2"),
@@ -671,7 +679,7 @@ def _search_variable(
     search_steps = np.arange(x.shape[0]) if crossfit or prequential else fit_steps
     folds = _episode_folds(dataset, config.guard_folds, config.seed) if crossfit else []
     blocks = _episode_blocks(dataset, config.prequential_blocks, config.seed) if prequential else []
-    log_balls = math.log(_ball_count(dataset, feats)) if prequential else 0.0
+    ball_cost = _ball_cost(dataset, feats, config.ball_prior) if prequential else None
     # Per fold, the columns of the balls found without that fold, aligned with accepted + pending.
     fold_columns: list[list[ParentColumn]] = [[] for _ in folds]
     accepted: list[tuple[MemoryUnit, ParentColumn]] = []
@@ -718,8 +726,12 @@ def _search_variable(
             entry["fold_heldout_gains"] = [_pooled_gain(dataset, [pair])[0] for pair in fold_scores]
         elif prequential:
             evidence = _prequential_evidence(estimator, x, accepted_columns, columns + [column], blocks, config.seed)
-            # m units tried together: one of about H^m / m! sets of balls (paper's search, m rounds).
-            needed = config.evidence_nats + len(pending) * log_balls - math.lgamma(len(pending) + 1)
+            # m units tried together: one set of m balls among those the search chose from, so the
+            # union bound charges each ball log(1 / prior) and the set's order log m! back
+            # (uniform prior: H^m / m! sets, the paper's search for m rounds).
+            assert ball_cost is not None
+            needed = (config.evidence_nats + sum(ball_cost(unit) for unit, _, _ in pending)
+                      - math.lgamma(len(pending) + 1))
             entry.update(evidence_nats=evidence, evidence_needed=needed)
         else:
             heldout_gain, stderr = _heldout_gain(
@@ -880,13 +892,32 @@ def _prequential_scores(
     return [estimator.heldout(x, before, np.concatenate(blocks[:k]), blocks[k], seed) for k in range(1, len(blocks))]
 
 
+def _ball_cost(ds: Dataset, feats: _Features, prior: str) -> Callable[[MemoryUnit], float]:
+    """``log(1 / prior(ball))`` of the prequential guard's union bound, per ball (``DiscoveryConfig.ball_prior``)."""
+    if prior == "uniform":
+        log_count = math.log(_ball_count(ds, feats))
+        return lambda unit: log_count
+    log_cells = math.log(max(1, sum(_occupied_cells(ds, feats, spec.name) for spec in ds.attributes)))
+
+    def geometric(unit: MemoryUnit) -> float:
+        # Radius in whole cells, at least one (the re-centred ball of one cell has half a cell).
+        whole_cells = max(1, math.ceil(unit.radius / feats.discretizers[unit.attribute].spacing - 1e-6))
+        return log_cells + whole_cells * math.log(2.0)
+
+    return geometric
+
+
+def _occupied_cells(ds: Dataset, feats: _Features, attribute: str) -> int:
+    return int(np.unique(feats.discretizers[attribute].codes(ds.observations[attribute])).shape[0])
+
+
 def _ball_count(ds: Dataset, feats: _Features) -> int:
     """How many balls the search chooses from, for the union bound of the prequential guard: per
     attribute, its occupied cells as centres times the radii in whole cells up to its diagonal."""
     count = 0
     for spec in ds.attributes:
         disc = feats.discretizers[spec.name]
-        occupied = np.unique(disc.codes(ds.observations[spec.name])).shape[0]
+        occupied = _occupied_cells(ds, feats, spec.name)
         diagonal = math.sqrt(sum(c * c for c in disc.cells_per_dim))
         count += occupied * max(1, math.ceil(diagonal))
     return max(count, 1)

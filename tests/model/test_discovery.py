@@ -15,6 +15,7 @@ from model.synthetic import GridTask, SyntheticOptions, generate
 KDE = {"estimator": "kde"}
 CROSSFIT = {"guard": "crossfit"}
 PREQUENTIAL = {"guard": "prequential", "smoothing": "average"}
+GEOMETRIC = {**PREQUENTIAL, "ball_prior": "geometric"}
 
 
 def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
@@ -47,7 +48,8 @@ def test_gridded_painting_counts_explains_the_reward_fully() -> None:
     assert graph.conditional_entropy["tool"]["markov"] == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, GEOMETRIC],
+                         ids=["holdout", "crossfit", "prequential", "prequential-geometric"])
 def test_gridded_tire_finds_one_unit_per_nut(config) -> None:
     task = GridTask.tire()
     graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0, **config))
@@ -66,8 +68,8 @@ def test_continuous_noisy_painting(config) -> None:
     assert len(graph.memory_units) == 1
 
 
-@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT, {**KDE, **CROSSFIT}, PREQUENTIAL],
-                         ids=["counts", "kde", "crossfit", "kde-crossfit", "prequential"])
+@pytest.mark.parametrize("config", [{}, KDE, CROSSFIT, {**KDE, **CROSSFIT}, PREQUENTIAL, GEOMETRIC],
+                         ids=["counts", "kde", "crossfit", "kde-crossfit", "prequential", "prequential-geometric"])
 def test_pure_noise_reward_gives_no_unit(config) -> None:
     data = generate(GridTask.painting(), 300, seed=4, options=SyntheticOptions(noise_reward=0.05))
     graph = discover(data, DiscoveryConfig(seed=0, **config))
@@ -75,7 +77,8 @@ def test_pure_noise_reward_gives_no_unit(config) -> None:
     assert graph.memory_units == []  # ... but nothing in the past explains it
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, GEOMETRIC],
+                         ids=["holdout", "crossfit", "prequential", "prequential-geometric"])
 def test_distractor_neither_creates_units_nor_hides_the_cause(config) -> None:
     task = GridTask.painting(bucket=(1, 1, 3))
     data = generate(task, 400, seed=5, options=SyntheticOptions(distractor=True))
@@ -148,12 +151,13 @@ def test_the_prequential_guard_finds_the_cause_from_fewer_episodes_than_the_held
     assert found["holdout"] < 10
 
 
-def test_noisy_moves_give_the_prequential_guard_no_unit() -> None:
+@pytest.mark.parametrize("config", [PREQUENTIAL, GEOMETRIC], ids=["uniform", "geometric"])
+def test_noisy_moves_give_the_prequential_guard_no_unit(config) -> None:
     """The tool's next cell is noisy and nothing in the past explains it. Without the never-firing
     latch on the side before the unit, the unit's extra back-off level alone earned 24 nats here."""
     data = generate(GridTask.painting(), 100, seed=1004,
                     options=SyntheticOptions(noise=0.1, noise_reward=0.05))
-    graph = discover(data, DiscoveryConfig(seed=4, **PREQUENTIAL))
+    graph = discover(data, DiscoveryConfig(seed=4, **config))
     assert "tool" in graph.diagnostics["open"]
     assert graph.memory_units == []
 
@@ -219,6 +223,31 @@ def test_the_ball_count_is_centres_times_radii_per_attribute() -> None:
     cells = np.unique(feats.discretizers["tool"].codes(data.observations["tool"])).shape[0]
     assert cells <= 125
     assert _ball_count(data, feats) == cells * 9  # ceil(sqrt(3 * 25)) radii
+
+
+def test_the_geometric_ball_prior_charges_the_cells_and_the_radius_and_sums_to_one() -> None:
+    import math
+
+    from model.discovery import _ball_cost, _ball_count, _features
+    from model.memory import MemoryUnit
+
+    data = generate(GridTask.painting(), 50, seed=0)
+    feats = _features(data, DiscoveryConfig())
+    spacing = feats.discretizers["tool"].spacing
+    cells = np.unique(feats.discretizers["tool"].codes(data.observations["tool"])).shape[0]
+    geometric, uniform = _ball_cost(data, feats, "geometric"), _ball_cost(data, feats, "uniform")
+
+    def ball(radius_cells: float) -> MemoryUnit:
+        return MemoryUnit("M0", "tool", (1.0, 1.0, 1.0), radius_cells * spacing, "reward")
+
+    for radius_cells, whole in ((0.5, 1), (1.0, 1), (1.5, 2), (2.6, 3)):
+        assert geometric(ball(radius_cells)) == pytest.approx(math.log(cells) + whole * math.log(2))
+    assert uniform(ball(0.5)) == uniform(ball(2.6)) == pytest.approx(math.log(_ball_count(data, feats)))
+    # A one-cell ball is cheaper than under the uniform count (9 radii here), a wide one dearer.
+    assert geometric(ball(0.5)) < uniform(ball(0.5)) < geometric(ball(5.0))
+    # The union bound stays a bound: the prior over centres and radii sums to at most one.
+    mass = sum(math.exp(-geometric(ball(k))) for k in range(1, 60)) * cells
+    assert mass == pytest.approx(1.0) and mass <= 1.0
 
 
 def test_the_pooled_gain_of_one_split_is_the_held_out_gain() -> None:
@@ -294,7 +323,8 @@ def test_graph_document_shape_and_summary() -> None:
     [({"estimator": "magic"}, "estimator"), ({"holdout_fraction": 1.0}, "holdout_fraction"),
      ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts"), ({"guard": "both"}, "guard"),
      ({"guard_folds": 1}, "guard_folds"), ({"prequential_blocks": 1}, "prequential_blocks"),
-     ({"evidence_nats": -1.0}, "evidence_nats"), ({"smoothing": "best"}, "smoothing")],
+     ({"evidence_nats": -1.0}, "evidence_nats"), ({"smoothing": "best"}, "smoothing"),
+     ({"ball_prior": "flat"}, "ball_prior")],
 )
 def test_bad_config_is_rejected(options, field) -> None:
     with pytest.raises(ConfigError) as info:
