@@ -33,8 +33,10 @@ GUARDS: dict[str, dict[str, Any]] = {
     "holdout": {},
     "crossfit": {"guard": "crossfit"},
     "prequential": {"guard": "prequential", "smoothing": "average"},
+    "prequential-geometric": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric"},
 }
-"""Each guard's discovery options (the prequential one scores with averaged back-off strengths)."""
+"""Each guard's discovery options (the prequential one scores with averaged back-off strengths;
+``-geometric``: its union bound with the geometric prior over ball radii)."""
 NULL_CASES = {
     "noise reward": SyntheticOptions(noise_reward=0.05),
     "noise reward + distractor": SyntheticOptions(noise_reward=0.05, distractor=True),
