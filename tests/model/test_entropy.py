@@ -114,21 +114,24 @@ def test_soft_split_reduces_to_plugin_for_hard_bits() -> None:
     assert float(h[0]) == pytest.approx(brute_conditional_entropy(x, g, b))
 
 
-def brute_kde_entropy(x, y_cont, y_disc, bits, w, smoothing) -> float:
-    """Leave-one-out Nadaraya-Watson estimate with a Laplace kernel, by double loop."""
+def brute_kde_entropy(x, y_cont, y_disc, soft, w, smoothing) -> float:
+    """Leave-one-out Nadaraya-Watson estimate with a Laplace kernel, by double loop. ``soft[i]``: step
+    i's membership of the latch state m = 1 (0 or 1 for a hard latch; in between for the relaxed
+    estimate that gradient descent differentiates): state m weighs neighbour j by its membership of m,
+    and step i's loss under m counts with its own membership of m."""
     n = len(x)
     prior = Counter(x)
     total = 0.0
     for i in range(n):
-        num = den = 0.0
-        for j in range(n):
-            if j == i or y_disc[i] != y_disc[j] or bits[i] != bits[j]:
-                continue
-            k = math.exp(-w * float(np.linalg.norm(y_cont[i] - y_cont[j])))
-            den += k
-            num += k * (x[i] == x[j])
-        p = (num + smoothing * prior[x[i]] / n) / (den + smoothing)
-        total -= math.log(p)
+        for member in (soft, 1.0 - soft):
+            num = den = 0.0
+            for j in range(n):
+                if j == i or y_disc[i] != y_disc[j]:
+                    continue
+                k = math.exp(-w * float(np.linalg.norm(y_cont[i] - y_cont[j]))) * member[j]
+                den += k
+                num += k * (x[i] == x[j])
+            total -= member[i] * math.log((num + smoothing * prior[x[i]] / n) / (den + smoothing))
     return total / n
 
 
@@ -147,24 +150,6 @@ def test_kde_matches_brute_force() -> None:
     assert float(h[0]) == pytest.approx(brute_kde_entropy(x, y, a, bits, 1.5, 0.1))
 
 
-def brute_soft_kde_entropy(x, y_cont, soft, w, smoothing) -> float:
-    """The relaxed estimate with soft memberships ``soft[i]`` of m = 1 (what gradient descent
-    differentiates): each state m weighs neighbour j by its membership of m, by double loop."""
-    n = len(x)
-    prior = Counter(x)
-    total = 0.0
-    for i in range(n):
-        for member in (soft, 1.0 - soft):
-            num = den = 0.0
-            for j in range(n):
-                if j != i:
-                    k = math.exp(-w * float(np.linalg.norm(y_cont[i] - y_cont[j]))) * member[j]
-                    den += k
-                    num += k * (x[i] == x[j])
-            total -= member[i] * math.log((num + smoothing * prior[x[i]] / n) / (den + smoothing))
-    return total / n
-
-
 def test_relaxed_kde_matches_brute_force_on_soft_memberships() -> None:
     rng = np.random.default_rng(6)
     n = 20
@@ -172,10 +157,11 @@ def test_relaxed_kde_matches_brute_force_on_soft_memberships() -> None:
     y = rng.normal(size=(n, 2))
     est = KDEEstimator(bandwidth=1.0, max_points=1000, smoothing=0.1)
     target = est.prepare(x, [ParentColumn("y", np.zeros(n, dtype=np.int64), y, discrete=False)], np.arange(n), rng)
-    soft = rng.uniform(size=(3, n))  # three candidates' memberships, one of them all but hard
+    assert target.steps.tolist() == list(range(n))  # no subsample: every step, in order
+    soft = rng.uniform(size=(3, n))  # three candidates' memberships, the last rounded to a hard latch
     soft[2] = np.round(soft[2])
-    h = target.entropy_with(torch.tensor(soft[:, target.steps], dtype=torch.float64))
-    expected = [brute_soft_kde_entropy(x[target.steps], y[target.steps], s[target.steps], 1.0, 0.1) for s in soft]
+    h = target.entropy_with(torch.tensor(soft, dtype=torch.float64))
+    expected = [brute_kde_entropy(x, y, np.zeros(n), s, 1.0, 0.1) for s in soft]
     assert h.tolist() == pytest.approx(expected, rel=1e-9)
 
 
