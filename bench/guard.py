@@ -34,9 +34,19 @@ GUARDS: dict[str, dict[str, Any]] = {
     "crossfit": {"guard": "crossfit"},
     "prequential": {"guard": "prequential", "smoothing": "average"},
     "prequential-geometric": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric"},
+    "prequential-b20": {"guard": "prequential", "smoothing": "average", "prequential_blocks": 20},
+    "prequential-b40": {"guard": "prequential", "smoothing": "average", "prequential_blocks": 40},
+    "prequential-geometric-b20": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric",
+                                  "prequential_blocks": 20},
+    "prequential-geometric-b40": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric",
+                                  "prequential_blocks": 40},
 }
 """Each guard's discovery options (the prequential one scores with averaged back-off strengths;
-``-geometric``: its union bound with the geometric prior over ball radii)."""
+``-geometric``: its union bound with the geometric prior over ball radii; ``-b20``, ``-b40``: 20 or
+40 prequential blocks instead of 10, so the first, never-scored block is smaller and each block is
+predicted from fits closer to it)."""
+DEFAULT_GUARDS = ["holdout", "crossfit", "prequential"]
+"""What a bare ``bench/guard.py`` compares (``bench/results/guard.json``)."""
 NULL_CASES = {
     "noise reward": SyntheticOptions(noise_reward=0.05),
     "noise reward + distractor": SyntheticOptions(noise_reward=0.05, distractor=True),
@@ -78,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--null", type=int, default=15, help="null datasets per (case, size, guard)")
     parser.add_argument("--power", type=int, default=10, help="bucket datasets per (size, guard)")
-    parser.add_argument("--guards", nargs="+", choices=list(GUARDS), default=list(GUARDS), help="guards to compare")
+    parser.add_argument("--guards", nargs="+", choices=list(GUARDS), default=DEFAULT_GUARDS, help="guards to compare")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "guard.json")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)

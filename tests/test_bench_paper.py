@@ -17,6 +17,7 @@ if str(REPO) not in sys.path:
 
 from bench import paper  # noqa: E402
 from bench import paper_runs as runs  # noqa: E402
+from bench.guard import GUARDS  # noqa: E402
 from bench.paper_metrics import (  # noqa: E402
     CellKey,
     CellStore,
@@ -558,6 +559,19 @@ def test_discovery_power_counts_event_cells_and_units_elsewhere() -> None:
     summary = discovery_power.summarize(rows)
     assert [(r["guard"], r["datasets"], r["with_causes"], r["extra_units"]) for r in summary] == [
         ("holdout", 2, 0, 1), ("prequential", 1, 1, 0)]  # in bench/guard.py's order of guards
+
+
+@pytest.mark.parametrize("name", list(GUARDS))
+def test_every_named_guard_is_a_valid_discovery_config(name: str) -> None:
+    from bench import guard
+    from model.discovery import DiscoveryConfig
+
+    options = GUARDS[name]
+    config = DiscoveryConfig(**options)  # an option misspelt or out of range raises
+    assert all(getattr(config, key) == value for key, value in options.items())
+    blocks = {"b20": 20, "b40": 40}.get(name.rsplit("-", 1)[-1], DiscoveryConfig().prequential_blocks)
+    assert config.prequential_blocks == blocks
+    assert set(guard.DEFAULT_GUARDS) <= set(guard.GUARDS)
 
 
 def test_discovery_power_runs_on_a_tiny_dataset(tmp_path: Path) -> None:
