@@ -17,7 +17,7 @@ if str(REPO) not in sys.path:
 
 from bench import paper  # noqa: E402
 from bench import paper_runs as runs  # noqa: E402
-from bench.guard import GUARDS  # noqa: E402
+from bench.guard import DEFAULT_GUARDS, GUARDS  # noqa: E402
 from bench.paper_metrics import (  # noqa: E402
     CellKey,
     CellStore,
@@ -563,7 +563,6 @@ def test_discovery_power_counts_event_cells_and_units_elsewhere() -> None:
 
 @pytest.mark.parametrize("name", list(GUARDS))
 def test_every_named_guard_is_a_valid_discovery_config(name: str) -> None:
-    from bench import guard
     from model.discovery import DiscoveryConfig
 
     options = GUARDS[name]
@@ -571,7 +570,12 @@ def test_every_named_guard_is_a_valid_discovery_config(name: str) -> None:
     assert all(getattr(config, key) == value for key, value in options.items())
     blocks = {"b20": 20, "b40": 40}.get(name.rsplit("-", 1)[-1], DiscoveryConfig().prequential_blocks)
     assert config.prequential_blocks == blocks
-    assert set(guard.DEFAULT_GUARDS) <= set(guard.GUARDS)
+
+
+def test_a_bare_guard_run_compares_the_guards_of_guard_json() -> None:
+    committed = json.loads((REPO / "bench" / "results" / "guard.json").read_text())
+    assert {row["guard"] for row in committed["null"] + committed["power"]} == set(DEFAULT_GUARDS)
+    assert set(DEFAULT_GUARDS) <= set(GUARDS)
 
 
 def test_discovery_power_runs_on_a_tiny_dataset(tmp_path: Path) -> None:
