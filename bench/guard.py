@@ -29,22 +29,21 @@ import torch  # noqa: E402
 from model.discovery import DiscoveryConfig, discover  # noqa: E402
 from model.synthetic import GridTask, SyntheticOptions, generate  # noqa: E402
 
+_PREQUENTIAL: dict[str, Any] = {"guard": "prequential", "smoothing": "average"}
 GUARDS: dict[str, dict[str, Any]] = {
     "holdout": {},
     "crossfit": {"guard": "crossfit"},
-    "prequential": {"guard": "prequential", "smoothing": "average"},
-    "prequential-geometric": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric"},
-    "prequential-b20": {"guard": "prequential", "smoothing": "average", "prequential_blocks": 20},
-    "prequential-b40": {"guard": "prequential", "smoothing": "average", "prequential_blocks": 40},
-    "prequential-geometric-b20": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric",
-                                  "prequential_blocks": 20},
-    "prequential-geometric-b40": {"guard": "prequential", "smoothing": "average", "ball_prior": "geometric",
-                                  "prequential_blocks": 40},
+    "prequential": _PREQUENTIAL,
+    "prequential-geometric": {**_PREQUENTIAL, "ball_prior": "geometric"},
+    "prequential-b20": {**_PREQUENTIAL, "prequential_blocks": 20},
+    "prequential-b40": {**_PREQUENTIAL, "prequential_blocks": 40},
+    "prequential-geometric-b20": {**_PREQUENTIAL, "ball_prior": "geometric", "prequential_blocks": 20},
+    "prequential-geometric-b40": {**_PREQUENTIAL, "ball_prior": "geometric", "prequential_blocks": 40},
 }
 """Each guard's discovery options (the prequential one scores with averaged back-off strengths;
-``-geometric``: its union bound with the geometric prior over ball radii; ``-b20``, ``-b40``: 20 or
-40 prequential blocks instead of 10, so the first, never-scored block is smaller and each block is
-predicted from fits closer to it)."""
+``-geometric``: its union bound with the geometric prior over the balls, centres and radii;
+``-b20``, ``-b40``: 20 or 40 prequential blocks instead of 10, so the first, never-scored block is
+smaller and each block is predicted from fits closer to it)."""
 DEFAULT_GUARDS = ["holdout", "crossfit", "prequential"]
 """What a bare ``bench/guard.py`` compares (``bench/results/guard.json``)."""
 NULL_CASES = {
