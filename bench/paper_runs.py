@@ -361,6 +361,7 @@ def run_modelfree(algo: str, task: str, layout: int, seed: int, checkpoints: Map
     from stable_baselines3 import A2C
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
     info = get_task(task)
@@ -394,6 +395,8 @@ def run_modelfree(algo: str, task: str, layout: int, seed: int, checkpoints: Map
     else:
         model = A2C("MlpPolicy", venv, learning_rate=settings["learning_rate"], gamma=settings["gamma"],
                     n_steps=settings["n_steps"], seed=seed, device="cpu", policy_kwargs={**extractor, "net_arch": []})
+    # Without a logger of its own, learn() makes an empty SB3-<time> folder in the temp dir per run.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     pending = sorted(checkpoints.items(), key=lambda kv: kv[1])
     results: dict[int, dict] = {}
     clock = {"train": 0.0, "since": time.perf_counter()}

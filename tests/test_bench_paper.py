@@ -620,3 +620,23 @@ def test_two_runs_are_compared_cell_by_cell(tmp_path: Path, capsys) -> None:
     assert paper_compare.compare(tmp_path / "a", tmp_path / "b", ["gru"])["rows"] == []
     with pytest.raises(SystemExit):
         paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--methods", "gru"])  # nothing shared
+
+
+@pytest.mark.parametrize("algo", ["ppo_lstm", "a2c"])
+def test_a_model_free_baseline_trains_and_is_tested_at_each_checkpoint(
+        algo: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3 would make its log folders
+    small: dict[str, Any] = {"n_envs": 2, "n_steps": 8, "dense": (8, 8)}
+    if algo == "ppo_lstm":
+        small |= {"lstm": 8, "n_minibatches": 2}
+    setup = runs.Setup(test_episodes=2, held_out_episodes=1, max_epochs=1, cem=paper.CEMConfig(), weightings=(1.0,),
+                       ppo=small, a2c=small)
+    results = runs.run_modelfree(algo, "painting", 0, 0, {3: 16, 5: 40}, setup)
+    assert sorted(results) == [3, 5]
+    assert results[3]["steps_taken"] >= 16 and results[5]["steps_taken"] >= 40
+    assert results[3]["train_seconds"] <= results[5]["train_seconds"]
+    for cell in results.values():
+        assert 0.0 <= cell["success"]["default"]["rate"] <= 1.0
+    assert not list(tmp_path.glob("SB3-*"))
