@@ -117,6 +117,12 @@ class DiscoveryConfig:
     radius of k whole cells with prior 2^-k, so a ball costs log(cells) + k log 2: local events, such
     as touching one nut, pay less, wide ones more; the prior still sums to one, so a chance set passes
     with the same probability."""
+    swap_units: bool = False
+    """``prequential`` guard: when the pending units fail given the accepted ones, also try them in place
+    of each accepted unit ``u``. The swap is kept when the pending units pass the guard's test against the
+    accepted set without ``u`` (paying ``log`` of the number of units they could replace) and the set they
+    make predicts better, net of the balls' costs, than the accepted set. It mends an early unit that
+    caught only part of an event (a ball a cell off a lug nut), which later, correct balls cannot displace."""
     restarts: int = 12
     """Random centres (drawn from the attribute's data distribution) per attribute and round."""
     cell_seeds: int = 6
@@ -150,6 +156,7 @@ class DiscoveryConfig:
             ("ball_prior", self.ball_prior in ("uniform", "geometric"), "must be 'uniform' or 'geometric'"),
             ("smoothing", self.smoothing in ("select", "average"), "must be 'select' or 'average'"),
             ("prequential_blocks", self.prequential_blocks >= 2, "must be >= 2"),
+            ("swap_units", not self.swap_units or self.guard == "prequential", "needs guard 'prequential'"),
             ("guard_folds", self.guard_folds >= 2, "must be >= 2"),
             ("restarts", self.restarts >= 0, "must be >= 0"),
             ("cell_seeds", self.cell_seeds >= 0, "must be >= 0"),
@@ -696,8 +703,8 @@ def _search_variable(
         ball = _best_ball(ctx, x, columns, search_steps, rng, head, (first_id,))
         if ball is None:
             break
-        candidate = MemoryUnit(f"M{first_id + len(accepted) + len(pending)}", ball.attribute, ball.center,
-                               ball.radius, var)
+        # One candidate per round: ids stay unique when a swap drops an accepted unit.
+        candidate = MemoryUnit(f"M{first_id + round_index}", ball.attribute, ball.center, ball.radius, var)
         column = _memory_column(dataset, candidate, feats.step_rows)
         entry: dict[str, Any] = {
             "target": var, "round": round_index, "attribute": ball.attribute,
@@ -745,17 +752,60 @@ def _search_variable(
             rejected = heldout_gain < max(config.min_information_gain, config.significance * stderr)
         if rejected:
             entry["accepted"] = False
-            if len(pending) > config.lookahead or ball.entropy <= 1e-12:
-                break
-            continue
-        restated, h_all = _restate_units(ctx, var, accepted_columns, [(u, c) for u, c, _ in pending], h_all)
-        accepted += restated
+            if config.swap_units and accepted:
+                assert ball_cost is not None
+                swap = _best_swap(ctx, x, base, accepted, [(u, c) for u, c, _ in pending], blocks, ball_cost)
+                entry["swap"] = swap
+                if swap["kept"]:
+                    dropped = accepted.pop(swap["replaces"])
+                    log.append({"target": var, "round": round_index, "swapped_out": dropped[0].id,
+                                "accepted": False, "markov_parents": list(markov)})
+                    # Every unit's gain is restated from the base: the one dropped came before some.
+                    accepted, h_all = _restate_units(ctx, var, base, accepted + [(u, c) for u, c, _ in pending])
+                    rejected = False
+            if rejected:
+                if len(pending) > config.lookahead or ball.entropy <= 1e-12:
+                    break
+                continue
+        else:
+            restated, h_all = _restate_units(ctx, var, accepted_columns, [(u, c) for u, c, _ in pending], h_all)
+            accepted += restated
         for _, _, unit_entry in pending:
             unit_entry["accepted"] = True
         pending = []
         if h_all < config.epsilon:
             break
     return accepted, h_all, log
+
+
+def _best_swap(
+    ctx: _SearchContext, x: np.ndarray, base: list[ParentColumn], accepted: list[tuple[MemoryUnit, ParentColumn]],
+    pending: list[tuple[MemoryUnit, ParentColumn]], blocks: list[np.ndarray], ball_cost: Callable[[MemoryUnit], float],
+) -> dict[str, Any]:
+    """``DiscoveryConfig.swap_units``: the accepted unit whose place the ``pending`` units take best.
+
+    For each accepted ``u``, with ``rest`` the accepted set without it: the pending units must earn
+    the guard's threshold against ``rest`` (the test they would have faced had ``u`` never been
+    accepted, plus log of the number of units they could replace, since the best is picked), and
+    ``rest + pending`` must beat the accepted set by more than the balls' costs it adds."""
+    config, estimator = ctx.config, ctx.estimator
+    all_columns = base + [column for _, column in accepted]
+    new_columns = [column for _, column in pending]
+    pending_cost = sum(ball_cost(unit) for unit, _ in pending)
+    needed = (config.evidence_nats + pending_cost - math.lgamma(len(pending) + 1) + math.log(len(accepted)))
+    best: dict[str, Any] = {"kept": False, "needed": needed}
+    for index, (unit, _) in enumerate(accepted):
+        rest = base + [column for j, (_, column) in enumerate(accepted) if j != index]
+        evidence = _prequential_evidence(estimator, x, rest, rest + new_columns, blocks, config.seed)
+        if evidence <= needed:
+            continue
+        # Net of costs against keeping u: the pending balls are paid for, u's ball is refunded.
+        margin = (_prequential_evidence(estimator, x, all_columns, rest + new_columns, blocks, config.seed)
+                  - pending_cost + ball_cost(unit))
+        if margin > best.get("margin_nats", 0.0):
+            best = {"kept": True, "needed": needed, "replaces": index, "unit": unit.id, "evidence_nats": evidence,
+                    "margin_nats": margin}
+    return best
 
 
 @dataclass

@@ -16,6 +16,7 @@ KDE = {"estimator": "kde"}
 CROSSFIT = {"guard": "crossfit"}
 PREQUENTIAL = {"guard": "prequential", "smoothing": "average"}
 GEOMETRIC = {**PREQUENTIAL, "ball_prior": "geometric"}
+SWAP = {**PREQUENTIAL, "swap_units": True}
 
 
 def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
@@ -48,8 +49,8 @@ def test_gridded_painting_counts_explains_the_reward_fully() -> None:
     assert graph.conditional_entropy["tool"]["markov"] == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, GEOMETRIC],
-                         ids=["holdout", "crossfit", "prequential", "prequential-geometric"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, GEOMETRIC, SWAP],
+                         ids=["holdout", "crossfit", "prequential", "prequential-geometric", "prequential-swap"])
 def test_gridded_tire_finds_one_unit_per_nut(config) -> None:
     task = GridTask.tire()
     graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0, **config))
@@ -215,6 +216,45 @@ def test_the_prequential_evidence_is_the_sum_of_block_by_block_held_out_gains() 
     assert _prequential_evidence(estimator, x, base, [*base, unit], blocks, 1, before_scores=shared) == evidence
 
 
+def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball_never_displaces_a_nut() -> None:
+    """``swap_units``: accepted = nut 0 and a ball one cell above nut 3 (it latches on most visits to
+    nut 3, which pass through it), pending = nuts 1-3: the three nuts replace the stray ball. With the
+    four nuts accepted, a pending stray ball replaces none of them."""
+    from model.discovery import (
+        SerialMapper,
+        _ball_cost,
+        _best_swap,
+        _episode_blocks,
+        _features,
+        _memory_column,
+        _SearchContext,
+    )
+    from model.entropy import CountsEstimator
+    from model.memory import MemoryUnit
+
+    task = GridTask.tire()
+    data = generate(task, 300, seed=3)
+    config = DiscoveryConfig(seed=3, swap_units=True, **PREQUENTIAL)
+    feats = _features(data, config)
+    ctx = _SearchContext(data, config, CountsEstimator(average_smoothing=True), feats, np.arange(0), np.arange(0),
+                         np.random.default_rng(0), SerialMapper())
+    x = feats.targets["reward"]
+    base = [feats.parents["tool"], feats.parents["action"]]
+    blocks = _episode_blocks(data, config.prequential_blocks, config.seed)
+    cost = _ball_cost(data, feats, "uniform")
+
+    def unit(cell: tuple[int, ...], name: str) -> tuple[MemoryUnit, object]:
+        u = MemoryUnit(name, "tool", tuple(float(c) for c in cell), 0.5, "reward")
+        return u, _memory_column(data, u, feats.step_rows)
+
+    nuts = [unit(cell, f"nut{i}") for i, cell in enumerate(task.events)]
+    stray = unit((task.events[3][0], task.events[3][1], 1), "stray")
+    swap = _best_swap(ctx, x, base, [nuts[0], stray], nuts[1:], blocks, cost)
+    assert swap["kept"] and swap["unit"] == "stray" and swap["replaces"] == 1
+    assert swap["evidence_nats"] > swap["needed"] and swap["margin_nats"] > 0
+    assert not _best_swap(ctx, x, base, nuts, [stray], blocks, cost)["kept"]
+
+
 def test_the_ball_count_is_centres_times_radii_per_attribute() -> None:
     from model.discovery import _ball_count, _features
 
@@ -284,7 +324,8 @@ def test_the_pooled_gain_of_one_split_is_the_held_out_gain() -> None:
     assert gain == pytest.approx(mean, rel=1e-12) and stderr == pytest.approx(se, rel=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL], ids=["holdout", "crossfit", "prequential"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, SWAP],
+                         ids=["holdout", "crossfit", "prequential", "prequential-swap"])
 def test_same_data_config_and_seed_give_the_same_graph(config) -> None:
     data = generate(GridTask.painting(), 200, seed=7, options=SyntheticOptions(noise=0.05))
     config = DiscoveryConfig(seed=3, **config)
@@ -324,7 +365,7 @@ def test_graph_document_shape_and_summary() -> None:
      ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts"), ({"guard": "both"}, "guard"),
      ({"guard_folds": 1}, "guard_folds"), ({"prequential_blocks": 1}, "prequential_blocks"),
      ({"evidence_nats": -1.0}, "evidence_nats"), ({"smoothing": "best"}, "smoothing"),
-     ({"ball_prior": "flat"}, "ball_prior")],
+     ({"ball_prior": "flat"}, "ball_prior"), ({"swap_units": True}, "swap_units")],
 )
 def test_bad_config_is_rejected(options, field) -> None:
     with pytest.raises(ConfigError) as info:
