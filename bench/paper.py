@@ -230,13 +230,26 @@ def cpu_name() -> str:
     return ""
 
 
+OUTPUT_DIRS = ("docs/img/", "bench/results/")
+"""Where benchmark runs write: a new file there is an earlier run's output, not a change of code."""
+
+
+def code_changed(porcelain: str) -> bool:
+    """Whether ``git status --porcelain`` shows a change other than new files under :data:`OUTPUT_DIRS`."""
+    for line in porcelain.splitlines():
+        status, path = line[:2], line[3:].strip('"')
+        if not (status == "??" and path.startswith(OUTPUT_DIRS)):
+            return True
+    return False
+
+
 def machine() -> dict[str, Any]:
     cpu = cpu_name()
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
                                 check=False).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True,
-                                    check=False).stdout.strip())
+        dirty = code_changed(subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True,
+                                            text=True, check=False).stdout)
     except OSError:
         commit, dirty = "", False
     return {"nproc": os.cpu_count(), "cpu": cpu, "platform": platform.platform(), "python": platform.python_version(),

@@ -644,3 +644,11 @@ def test_a_model_free_baseline_trains_and_is_tested_at_each_checkpoint(
     for cell in results.values():
         assert 0.0 <= cell["success"]["default"]["rate"] <= 1.0
     assert not list(tmp_path.glob("SB3-*"))
+
+
+def test_an_earlier_runs_new_plot_does_not_mark_the_code_changed() -> None:
+    assert not paper.code_changed("")
+    assert not paper.code_changed("?? docs/img/results_x_tire.png\n?? bench/results/run/cells/a.json\n")
+    assert paper.code_changed(" M model/discovery.py\n")
+    assert paper.code_changed("?? model/new_module.py\n")
+    assert paper.code_changed(" M docs/img/results_x_tire.png\n")  # a committed figure changed
