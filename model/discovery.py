@@ -758,8 +758,9 @@ def _search_variable(
                 entry["swap"] = swap
                 if swap["kept"]:
                     dropped = accepted.pop(swap["replaces"])
-                    log.append({"target": var, "round": round_index, "swapped_out": dropped[0].id,
-                                "accepted": False, "markov_parents": list(markov)})
+                    log.append({"target": var, "round": round_index, "accepted": False, "markov_parents": list(markov),
+                                "swapped_out": {"attribute": dropped[0].attribute, "center": list(dropped[0].center),
+                                                "radius": dropped[0].radius}})
                     # Every unit's gain is restated from the base: the one dropped came before some.
                     accepted, h_all = _restate_units(ctx, var, base, accepted + [(u, c) for u, c, _ in pending])
                     rejected = False
@@ -803,7 +804,9 @@ def _best_swap(
         margin = (_prequential_evidence(estimator, x, all_columns, rest + new_columns, blocks, config.seed)
                   - pending_cost + ball_cost(unit))
         if margin > best.get("margin_nats", 0.0):
-            best = {"kept": True, "needed": needed, "replaces": index, "unit": unit.id, "evidence_nats": evidence,
+            # The ball, not its id: ids are renumbered when the graph is assembled.
+            best = {"kept": True, "needed": needed, "replaces": index, "attribute": unit.attribute,
+                    "center": list(unit.center), "radius": unit.radius, "evidence_nats": evidence,
                     "margin_nats": margin}
     return best
 

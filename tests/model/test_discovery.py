@@ -250,7 +250,7 @@ def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball
     nuts = [unit(cell, f"nut{i}") for i, cell in enumerate(task.events)]
     stray = unit((task.events[3][0], task.events[3][1], 1), "stray")
     swap = _best_swap(ctx, x, base, [nuts[0], stray], nuts[1:], blocks, cost)
-    assert swap["kept"] and swap["unit"] == "stray" and swap["replaces"] == 1
+    assert swap["kept"] and swap["replaces"] == 1 and swap["center"] == list(stray[0].center)
     assert swap["evidence_nats"] > swap["needed"] and swap["margin_nats"] > 0
     assert not _best_swap(ctx, x, base, nuts, [stray], blocks, cost)["kept"]
 
