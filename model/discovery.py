@@ -732,7 +732,10 @@ def _search_variable(
             entry["fold_balls"] = fold_balls
             entry["fold_heldout_gains"] = [_pooled_gain(dataset, [pair])[0] for pair in fold_scores]
         elif prequential:
-            evidence = _prequential_evidence(estimator, x, accepted_columns, columns + [column], blocks, config.seed)
+            # The accepted set's block scores, kept for a swap's comparison with the same set.
+            accepted_scores = _prequential_scores(estimator, x, accepted_columns, blocks, config.seed)
+            evidence = _prequential_evidence(estimator, x, accepted_columns, columns + [column], blocks, config.seed,
+                                             before_scores=accepted_scores)
             # m units tried together: one set of m balls among those the search chose from, so the
             # union bound charges each ball log(1 / prior) and the set's order log m! back
             # (uniform prior: H^m / m! sets, the paper's search for m rounds).
@@ -750,26 +753,27 @@ def _search_variable(
         else:
             entry.update(heldout_gain=heldout_gain, heldout_stderr=stderr, jointly_with=len(pending) - 1)
             rejected = heldout_gain < max(config.min_information_gain, config.significance * stderr)
+        pending_units = [(u, c) for u, c, _ in pending]
+        swapped = False
+        if rejected and config.swap_units and accepted:
+            assert ball_cost is not None
+            swap = _best_swap(ctx, x, base, accepted, pending_units, blocks, ball_cost, needed, accepted_scores)
+            entry["swap"] = swap
+            if swap["kept"]:
+                dropped = accepted.pop(swap["replaces"])
+                log.append({"target": var, "round": round_index, "accepted": False, "markov_parents": list(markov),
+                            "swapped_out": {"attribute": dropped[0].attribute, "center": list(dropped[0].center),
+                                            "radius": dropped[0].radius}})
+                swapped, rejected = True, False
         if rejected:
             entry["accepted"] = False
-            if config.swap_units and accepted:
-                assert ball_cost is not None
-                swap = _best_swap(ctx, x, base, accepted, [(u, c) for u, c, _ in pending], blocks, ball_cost)
-                entry["swap"] = swap
-                if swap["kept"]:
-                    dropped = accepted.pop(swap["replaces"])
-                    log.append({"target": var, "round": round_index, "accepted": False, "markov_parents": list(markov),
-                                "swapped_out": {"attribute": dropped[0].attribute, "center": list(dropped[0].center),
-                                                "radius": dropped[0].radius}})
-                    # Every unit's gain is restated from the base: the one dropped came before some.
-                    accepted, h_all = _restate_units(ctx, var, base, accepted + [(u, c) for u, c, _ in pending])
-                    rejected = False
-            if rejected:
-                if len(pending) > config.lookahead or ball.entropy <= 1e-12:
-                    break
-                continue
+            if len(pending) > config.lookahead or ball.entropy <= 1e-12:
+                break
+            continue
+        if swapped:  # every unit's gain restated from the base: the one dropped came before some
+            accepted, h_all = _restate_units(ctx, var, base, accepted + pending_units)
         else:
-            restated, h_all = _restate_units(ctx, var, accepted_columns, [(u, c) for u, c, _ in pending], h_all)
+            restated, h_all = _restate_units(ctx, var, accepted_columns, pending_units, h_all)
             accepted += restated
         for _, _, unit_entry in pending:
             unit_entry["accepted"] = True
@@ -782,18 +786,22 @@ def _search_variable(
 def _best_swap(
     ctx: _SearchContext, x: np.ndarray, base: list[ParentColumn], accepted: list[tuple[MemoryUnit, ParentColumn]],
     pending: list[tuple[MemoryUnit, ParentColumn]], blocks: list[np.ndarray], ball_cost: Callable[[MemoryUnit], float],
+    pending_needed: float, accepted_scores: Sequence[HeldoutScore] | None = None,
 ) -> dict[str, Any]:
     """``DiscoveryConfig.swap_units``: the accepted unit whose place the ``pending`` units take best.
 
     For each accepted ``u``, with ``rest`` the accepted set without it: the pending units must earn
-    the guard's threshold against ``rest`` (the test they would have faced had ``u`` never been
-    accepted, plus log of the number of units they could replace, since the best is picked), and
-    ``rest + pending`` must beat the accepted set by more than the balls' costs it adds."""
+    ``pending_needed`` (the guard's threshold for them, the test they would have faced had ``u`` never
+    been accepted) against ``rest``, plus log of the number of units they could replace, since the best
+    is picked; and ``rest + pending`` must beat the accepted set by more than the balls' costs it adds.
+    ``accepted_scores``: ``_prequential_scores`` of ``base`` and the accepted units, if known."""
     config, estimator = ctx.config, ctx.estimator
     all_columns = base + [column for _, column in accepted]
+    if accepted_scores is None:
+        accepted_scores = _prequential_scores(estimator, x, all_columns, blocks, config.seed)
     new_columns = [column for _, column in pending]
     pending_cost = sum(ball_cost(unit) for unit, _ in pending)
-    needed = (config.evidence_nats + pending_cost - math.lgamma(len(pending) + 1) + math.log(len(accepted)))
+    needed = pending_needed + math.log(len(accepted))
     best: dict[str, Any] = {"kept": False, "needed": needed}
     for index, (unit, _) in enumerate(accepted):
         rest = base + [column for j, (_, column) in enumerate(accepted) if j != index]
@@ -801,7 +809,8 @@ def _best_swap(
         if evidence <= needed:
             continue
         # Net of costs against keeping u: the pending balls are paid for, u's ball is refunded.
-        margin = (_prequential_evidence(estimator, x, all_columns, rest + new_columns, blocks, config.seed)
+        margin = (_prequential_evidence(estimator, x, all_columns, rest + new_columns, blocks, config.seed,
+                                        before_scores=accepted_scores)
                   - pending_cost + ball_cost(unit))
         if margin > best.get("margin_nats", 0.0):
             # The ball, not its id: ids are renumbered when the graph is assembled.

@@ -220,6 +220,8 @@ def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball
     """``swap_units``: accepted = nut 0 and a ball one cell above nut 3 (it latches on most visits to
     nut 3, which pass through it), pending = nuts 1-3: the three nuts replace the stray ball. With the
     four nuts accepted, a pending stray ball replaces none of them."""
+    import math
+
     from model.discovery import (
         SerialMapper,
         _ball_cost,
@@ -249,10 +251,15 @@ def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball
 
     nuts = [unit(cell, f"nut{i}") for i, cell in enumerate(task.events)]
     stray = unit((task.events[3][0], task.events[3][1], 1), "stray")
-    swap = _best_swap(ctx, x, base, [nuts[0], stray], nuts[1:], blocks, cost)
+
+    def guard_needed(units: list) -> float:  # the guard's threshold for units tried together
+        return config.evidence_nats + sum(cost(u) for u, _ in units) - math.lgamma(len(units) + 1)
+
+    swap = _best_swap(ctx, x, base, [nuts[0], stray], nuts[1:], blocks, cost, guard_needed(nuts[1:]))
     assert swap["kept"] and swap["replaces"] == 1 and swap["center"] == list(stray[0].center)
     assert swap["evidence_nats"] > swap["needed"] and swap["margin_nats"] > 0
-    assert not _best_swap(ctx, x, base, nuts, [stray], blocks, cost)["kept"]
+    assert swap["needed"] == pytest.approx(guard_needed(nuts[1:]) + math.log(2))
+    assert not _best_swap(ctx, x, base, nuts, [stray], blocks, cost, guard_needed([stray]))["kept"]
 
 
 def test_the_ball_count_is_centres_times_radii_per_attribute() -> None:
