@@ -43,12 +43,17 @@ GUARDS: dict[str, dict[str, Any]] = {
     "prequential-b40-swap": {**_PREQUENTIAL, "prequential_blocks": 40, "swap_units": True},
     "prequential-geometric-b40-swap": {**_PREQUENTIAL, "ball_prior": "geometric", "prequential_blocks": 40,
                                        "swap_units": True},
+    "prequential-geometric-b40-swap-refit": {**_PREQUENTIAL, "ball_prior": "geometric", "prequential_blocks": 40,
+                                             "swap_units": True, "refit_units": True},
+    "prequential-b40-swap-refit": {**_PREQUENTIAL, "prequential_blocks": 40, "swap_units": True,
+                                   "refit_units": True},
 }
 """Each guard's discovery options (the prequential one scores with averaged back-off strengths;
 ``-geometric``: its union bound with the geometric prior over the balls, centres and radii;
 ``-b20``, ``-b40``: 20 or 40 prequential blocks instead of 10, so the first, never-scored block is
 smaller and each block is predicted from fits closer to it; ``-swap``: ``swap_units``, pending units may
-take the place of an accepted one)."""
+take the place of an accepted one; ``-refit``: ``refit_units``, each accepted unit's ball is searched
+again given the others)."""
 DEFAULT_GUARDS = ["holdout", "crossfit", "prequential"]
 """What a bare ``bench/guard.py`` compares (``bench/results/guard.json``)."""
 NULL_CASES = {

@@ -123,6 +123,12 @@ class DiscoveryConfig:
     accepted set without ``u`` (paying ``log`` of the number of units they could replace) and the set they
     make predicts better, net of the balls' costs, than the accepted set. It mends an early unit that
     caught only part of an event (a ball a cell off a lug nut), which later, correct balls cannot displace."""
+    refit_units: bool = False
+    """``prequential`` guard: after each acceptance, search again for each accepted unit's ball given the
+    other accepted units (one pass, in order), and keep the new ball when the set it makes predicts better,
+    net of the two balls' costs, than the set before. It moves a unit the first rounds placed a cell off
+    its event once the other units of that event are found (a ball that no later candidate displaces,
+    since the search never proposes the event's own ball while the stray one explains part of it)."""
     restarts: int = 12
     """Random centres (drawn from the attribute's data distribution) per attribute and round."""
     cell_seeds: int = 6
@@ -157,6 +163,7 @@ class DiscoveryConfig:
             ("smoothing", self.smoothing in ("select", "average"), "must be 'select' or 'average'"),
             ("prequential_blocks", self.prequential_blocks >= 2, "must be >= 2"),
             ("swap_units", not self.swap_units or self.guard == "prequential", "needs guard 'prequential'"),
+            ("refit_units", not self.refit_units or self.guard == "prequential", "needs guard 'prequential'"),
             ("guard_folds", self.guard_folds >= 2, "must be >= 2"),
             ("restarts", self.restarts >= 0, "must be >= 0"),
             ("cell_seeds", self.cell_seeds >= 0, "must be >= 0"),
@@ -778,6 +785,14 @@ def _search_variable(
         for _, _, unit_entry in pending:
             unit_entry["accepted"] = True
         pending = []
+        if config.refit_units and len(accepted) > 1:
+            assert ball_cost is not None
+            # The accepted balls searched again given each other (the moves are logged with the round).
+            moves = _refit_units(ctx, x, base, accepted, search_steps, blocks, ball_cost,
+                                 (v_index, round_index, first_id))
+            entry["refits"] = moves
+            if moves:
+                accepted, h_all = _restate_units(ctx, var, base, accepted)
         if h_all < config.epsilon:
             break
     return accepted, h_all, log
@@ -818,6 +833,54 @@ def _best_swap(
                     "center": list(unit.center), "radius": unit.radius, "evidence_nats": evidence,
                     "margin_nats": margin}
     return best
+
+
+def _refit_units(
+    ctx: _SearchContext, x: np.ndarray, base: list[ParentColumn], accepted: list[tuple[MemoryUnit, ParentColumn]],
+    steps: np.ndarray, blocks: list[np.ndarray], ball_cost: Callable[[MemoryUnit], float],
+    seed_tail: tuple[int, int, int],
+) -> list[dict[str, Any]]:
+    """``DiscoveryConfig.refit_units``: coordinate search over the ``accepted`` units, in place.
+
+    Each unit's ball is searched again (lines 12-23 of Algorithm 1) given the base and the other
+    accepted units, and scored by how much better the set with the new ball predicts than the set
+    with the old one (prequential evidence, net of the change in balls' costs). The best positive
+    move is made, keeping the unit's id and place, and the search repeats from the new set, at most
+    once per unit; the move with the largest margin goes first, so a stray ball is moved onto its
+    event before a sound one is tried in the stray's part. A move leaves the number of units as it
+    is: a null dataset (no unit accepted) cannot gain one. Returns every move kept."""
+    config, estimator, dataset = ctx.config, ctx.estimator, ctx.dataset
+    moves: list[dict[str, Any]] = []
+    for attempt in range(len(accepted)):
+        columns = base + [column for _, column in accepted]
+        before_scores = _prequential_scores(estimator, x, columns, blocks, config.seed)
+        best: tuple[float, int, MemoryUnit, ParentColumn] | None = None
+        for index, (unit, _) in enumerate(accepted):
+            rest = [column for j, (_, column) in enumerate(accepted) if j != index]
+            rng = np.random.default_rng([config.seed, 31, *seed_tail, attempt, index])
+            ball = _best_ball(ctx, x, base + rest, steps, rng, (config.seed, *seed_tail[:2]),
+                              (seed_tail[2], 1000 + attempt, index))
+            if ball is None or (ball.attribute, ball.center, ball.radius) == (unit.attribute, unit.center, unit.radius):
+                continue
+            moved = dataclasses.replace(unit, attribute=ball.attribute, center=ball.center, radius=ball.radius)
+            column = _memory_column(dataset, moved, ctx.feats.step_rows)
+            # The new ball in the old one's place; the never-firing latch the evidence gives the side
+            # before is given to this side too, so both have as many back-off levels.
+            after = [*columns[:len(base) + index], column, *columns[len(base) + index + 1:], _never_column(x.shape[0])]
+            margin = (_prequential_evidence(estimator, x, columns, after, blocks, config.seed,
+                                            before_scores=before_scores)
+                      - ball_cost(moved) + ball_cost(unit))
+            if margin > (0.0 if best is None else best[0]):
+                best = (margin, index, moved, column)
+        if best is None:
+            break
+        margin, index, moved, column = best
+        unit = accepted[index][0]
+        moves.append({"index": index, "margin_nats": margin,
+                      "from": {"attribute": unit.attribute, "center": list(unit.center), "radius": unit.radius},
+                      "to": {"attribute": moved.attribute, "center": list(moved.center), "radius": moved.radius}})
+        accepted[index] = (moved, column)
+    return moves
 
 
 @dataclass

@@ -568,12 +568,13 @@ def test_every_named_guard_is_a_valid_discovery_config(name: str) -> None:
     options = GUARDS[name]
     config = DiscoveryConfig(**options)  # an option misspelt or out of range raises
     assert all(getattr(config, key) == value for key, value in options.items())
-    # The name says what differs from the defaults: "-b<N>" blocks, "-geometric", "-swap".
+    # The name says what differs from the defaults: "-b<N>" blocks, "-geometric", "-swap", "-refit".
     parts = name.split("-")
     blocks = [int(part[1:]) for part in parts if part[:1] == "b" and part[1:].isdigit()]
     assert config.prequential_blocks == (blocks[0] if blocks else DiscoveryConfig().prequential_blocks)
     assert (config.ball_prior == "geometric") == ("geometric" in parts)
     assert config.swap_units == ("swap" in parts)
+    assert config.refit_units == ("refit" in parts)
 
 
 def test_a_bare_guard_run_compares_the_guards_of_guard_json() -> None:

@@ -17,6 +17,7 @@ CROSSFIT = {"guard": "crossfit"}
 PREQUENTIAL = {"guard": "prequential", "smoothing": "average"}
 GEOMETRIC = {**PREQUENTIAL, "ball_prior": "geometric"}
 SWAP = {**PREQUENTIAL, "swap_units": True}
+REFIT = {**SWAP, "refit_units": True}
 
 
 def units_near(graph: CausalGraph, cells, tolerance: float = 0.5) -> list[int]:
@@ -49,8 +50,9 @@ def test_gridded_painting_counts_explains_the_reward_fully() -> None:
     assert graph.conditional_entropy["tool"]["markov"] == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, GEOMETRIC, SWAP],
-                         ids=["holdout", "crossfit", "prequential", "prequential-geometric", "prequential-swap"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, GEOMETRIC, SWAP, REFIT],
+                         ids=["holdout", "crossfit", "prequential", "prequential-geometric", "prequential-swap",
+                              "prequential-refit"])
 def test_gridded_tire_finds_one_unit_per_nut(config) -> None:
     task = GridTask.tire()
     graph = discover(generate(task, 1000, seed=1), DiscoveryConfig(seed=0, **config))
@@ -262,6 +264,55 @@ def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball
     assert not _best_swap(ctx, x, base, nuts, [stray], blocks, cost, guard_needed([stray]))["kept"]
 
 
+def test_a_refit_moves_a_unit_a_cell_off_a_nut_onto_it_and_leaves_the_four_nuts_alone() -> None:
+    """``refit_units``: accepted = nuts 0-2 and a ball one cell above nut 3; searched again given the
+    three nuts, the stray ball's place goes to nut 3 itself, and the nuts stay where they are. With
+    the four nuts accepted no refit is kept."""
+    from model.discovery import (
+        SerialMapper,
+        _ball_cost,
+        _episode_blocks,
+        _features,
+        _memory_column,
+        _refit_units,
+        _SearchContext,
+    )
+    from model.entropy import CountsEstimator
+    from model.memory import MemoryUnit
+
+    task = GridTask.tire()
+    data = generate(task, 300, seed=3)
+    config = DiscoveryConfig(seed=3, refit_units=True, **PREQUENTIAL)
+    feats = _features(data, config)
+    ctx = _SearchContext(data, config, CountsEstimator(average_smoothing=True), feats, np.arange(0), np.arange(0),
+                         np.random.default_rng(0), SerialMapper())
+    x = feats.targets["reward"]
+    base = [feats.parents["tool"], feats.parents["action"]]
+    blocks = _episode_blocks(data, config.prequential_blocks, config.seed)
+    cost = _ball_cost(data, feats, "uniform")
+    steps = np.arange(x.shape[0])
+
+    def unit(cell: tuple[int, ...], name: str) -> tuple[MemoryUnit, object]:
+        u = MemoryUnit(name, "tool", tuple(float(c) for c in cell), 0.5, "reward")
+        return u, _memory_column(data, u, feats.step_rows)
+
+    nuts = [unit(cell, f"nut{i}") for i, cell in enumerate(task.events)]
+    stray = unit((task.events[3][0], task.events[3][1], 1), "stray")
+    accepted = [*nuts[:3], stray]
+    moves = _refit_units(ctx, x, base, accepted, steps, blocks, cost, (0, 0, 0))
+    assert [m["index"] for m in moves] == [3] and moves[0]["margin_nats"] > 0
+    assert moves[0]["from"]["center"] == list(stray[0].center)
+    # The stray's id and place, nut 3's ball; the nuts' balls untouched.
+    assert [u.id for u, _ in accepted] == ["nut0", "nut1", "nut2", "stray"]
+    assert accepted[3][0].center == tuple(float(c) for c in task.events[3]) and accepted[3][0].attribute == "tool"
+    assert all(accepted[i][0] is nuts[i][0] for i in range(3))
+    again = [*nuts[:3], stray]  # the same units, seeds and data: the same moves
+    assert _refit_units(ctx, x, base, again, steps, blocks, cost, (0, 0, 0)) == moves
+    four = list(nuts)
+    assert _refit_units(ctx, x, base, four, steps, blocks, cost, (0, 0, 0)) == []
+    assert all(four[i][0] is nuts[i][0] for i in range(4))
+
+
 def test_the_ball_count_is_centres_times_radii_per_attribute() -> None:
     from model.discovery import _ball_count, _features
 
@@ -331,8 +382,8 @@ def test_the_pooled_gain_of_one_split_is_the_held_out_gain() -> None:
     assert gain == pytest.approx(mean, rel=1e-12) and stderr == pytest.approx(se, rel=1e-12)
 
 
-@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, SWAP],
-                         ids=["holdout", "crossfit", "prequential", "prequential-swap"])
+@pytest.mark.parametrize("config", [{}, CROSSFIT, PREQUENTIAL, SWAP, REFIT],
+                         ids=["holdout", "crossfit", "prequential", "prequential-swap", "prequential-refit"])
 def test_same_data_config_and_seed_give_the_same_graph(config) -> None:
     data = generate(GridTask.painting(), 200, seed=7, options=SyntheticOptions(noise=0.05))
     config = DiscoveryConfig(seed=3, **config)
@@ -372,7 +423,8 @@ def test_graph_document_shape_and_summary() -> None:
      ({"bins": 0}, "bins"), ({"restarts": 0, "cell_seeds": 0}, "restarts"), ({"guard": "both"}, "guard"),
      ({"guard_folds": 1}, "guard_folds"), ({"prequential_blocks": 1}, "prequential_blocks"),
      ({"evidence_nats": -1.0}, "evidence_nats"), ({"smoothing": "best"}, "smoothing"),
-     ({"ball_prior": "flat"}, "ball_prior"), ({"swap_units": True}, "swap_units")],
+     ({"ball_prior": "flat"}, "ball_prior"), ({"swap_units": True}, "swap_units"),
+     ({"refit_units": True}, "refit_units")],
 )
 def test_bad_config_is_rejected(options, field) -> None:
     with pytest.raises(ConfigError) as info:
