@@ -125,10 +125,11 @@ class DiscoveryConfig:
     caught only part of an event (a ball a cell off a lug nut), which later, correct balls cannot displace."""
     refit_units: bool = False
     """``prequential`` guard: after each acceptance, search again for each accepted unit's ball given the
-    other accepted units (one pass, in order), and keep the new ball when the set it makes predicts better,
-    net of the two balls' costs, than the set before. It moves a unit the first rounds placed a cell off
-    its event once the other units of that event are found (a ball that no later candidate displaces,
-    since the search never proposes the event's own ball while the stray one explains part of it)."""
+    other accepted units, and make the move whose set predicts best, net of the two balls' costs, if it
+    predicts better than the set before; repeat (at most once per unit) until no move does. It moves a unit
+    the first rounds placed a cell off its event once the other units of that event are found (a ball that
+    no later candidate displaces, since the search never proposes the event's own ball while the stray one
+    explains part of it)."""
     restarts: int = 12
     """Random centres (drawn from the attribute's data distribution) per attribute and round."""
     cell_seeds: int = 6
