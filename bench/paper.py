@@ -31,7 +31,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -111,6 +111,9 @@ class PaperConfig:
     fit: dict[str, Any] = field(default_factory=dict)
     """Options of the proposed method's DBN fit (``FitConfig`` fields; ``max_epochs`` and the seed are the
     grid's and the cell's)."""
+    baseline: dict[str, Any] = field(default_factory=dict)
+    """Options of every world-model baseline's training (``TrainConfig`` fields; ``max_epochs``, the reward
+    weighting and the seed are the grid's and the cell's)."""
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -132,7 +135,7 @@ def setup_of(config: PaperConfig) -> Any:
                  max_epochs=config.max_epochs, cem=cem, weightings=config.weightings, selection=config.selection,
                  validation_episodes=config.validation_episodes, oracle=config.oracle,
                  proposed_cem=config.proposed_cem, ppo=config.ppo, a2c=config.a2c,
-                 discovery=config.discovery, fit=config.fit)
+                 discovery=config.discovery, fit=config.fit, baseline=config.baseline)
 
 
 def log(message: str) -> None:
@@ -459,6 +462,8 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
                         help='options of the proposed method\'s discovery, e.g. \'{"guard": "crossfit"}\'')
     parser.add_argument("--fit", type=json.loads, default=None, metavar="JSON",
                         help='options of the proposed method\'s DBN fit, e.g. \'{"reward_early_stopping": false}\'')
+    parser.add_argument("--baseline", type=json.loads, default=None, metavar="JSON",
+                        help='options of every world-model baseline\'s training, e.g. \'{"early_stopping": false}\'')
     parser.add_argument("--no-proposed-cem", action="store_true",
                         help="plan the proposed method with value iteration only (not also with CEM)")
     parser.add_argument("--workers", type=int, default=None,
@@ -471,7 +476,7 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
         "max_epochs": args.max_epochs, "cem_samples": args.cem_samples, "cem_iterations": args.cem_iterations,
         "weightings": args.weightings, "selection": args.selection,
         "validation_episodes": args.validation_episodes, "discovery": args.discovery, "fit": args.fit,
-        "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
+        "baseline": args.baseline, "modelfree_max_steps": args.modelfree_max_steps}.items() if v is not None}
     for k in ("tasks", "layouts", "sizes", "seeds", "methods", "weightings"):
         if k in overrides:
             overrides[k] = tuple(overrides[k])
@@ -481,34 +486,42 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
     if config.discovery:  # imported only when needed: model.dbn brings in Pyro (~0.2 s)
         from model.discovery import DiscoveryConfig
 
-        _check_options(parser, "--discovery", config.discovery, DiscoveryConfig, reserved=("seed",),
-                       owner="the cell's")
+        _check_options(parser, "--discovery", config.discovery, lambda o: DiscoveryConfig.from_json({**o, "seed": 0}),
+                       reserved=("seed",), owner="the cell's")
     if config.fit:
         from model.dbn import FitConfig
 
-        _check_options(parser, "--fit", config.fit, FitConfig, reserved=("seed", "max_epochs"),
-                       owner="the cell's and --max-epochs'")
+        _check_options(parser, "--fit", config.fit, lambda o: FitConfig.from_json({**o, "seed": 0}),
+                       reserved=("seed", "max_epochs"), owner="the cell's and --max-epochs'")
+    if config.baseline:
+        from model.baselines import TrainConfig
+
+        # Fields of every baseline's config only (a Transformer's ``layers`` would not apply to the GRU).
+        _check_options(parser, "--baseline", config.baseline, lambda o: TrainConfig(**o),
+                       reserved=("max_epochs", "reward_weighting"), owner="--max-epochs' and --weightings'")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
     return config, out, args.plots, max(1, workers)
 
 
-def _check_options(parser: argparse.ArgumentParser, flag: str, options: dict[str, Any], config_class: Any,
-                   reserved: tuple[str, ...], owner: str) -> None:
-    """Refuse, as a usage error, ``--discovery``/``--fit`` options the config class rejects, and the fields the
-    grid sets itself (a seed in the JSON would otherwise be silently replaced by the cell's)."""
+def _check_options(parser: argparse.ArgumentParser, flag: str, options: dict[str, Any],
+                   build: Callable[[dict[str, Any]], Any], reserved: tuple[str, ...], owner: str) -> None:
+    """Refuse, as a usage error, ``--discovery``/``--fit``/``--baseline`` options the config class rejects
+    (``build`` makes one from them), and the fields the grid sets itself (a seed in the JSON would otherwise
+    be silently replaced by the cell's)."""
     from model.errors import ConfigError
 
     taken = sorted(set(reserved) & set(options))
     if taken:
         parser.error(f"{flag}: {', '.join(taken)} {'is' if len(taken) == 1 else 'are'} {owner}")
     try:
-        config_class.from_json({**options, "seed": 0})
-    except ConfigError as exc:
+        build(options)
+    except (ConfigError, TypeError) as exc:
         parser.error(f"{flag}: {exc}")
 
 
-LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}, "fit": {}}
+LEGACY_DEFAULTS: dict[str, Any] = {"selection": "macro_f1", "validation_episodes": 20, "discovery": {}, "fit": {},
+                                   "baseline": {}}
 """Options added since the first runs, with the value those runs used (their config.json lacks them)."""
 
 

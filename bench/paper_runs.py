@@ -81,6 +81,9 @@ class Setup:
     """Options of the proposed method's :class:`DiscoveryConfig` (the seed is the cell's)."""
     fit: Mapping[str, Any] = field(default_factory=dict)
     """Options of the proposed method's :class:`FitConfig` (``max_epochs`` and the seed are set here)."""
+    baseline: Mapping[str, Any] = field(default_factory=dict)
+    """Options of every world-model baseline's :class:`TrainConfig` (``max_epochs`` and ``reward_weighting``
+    are set here)."""
 
     def __post_init__(self) -> None:
         if self.selection not in SELECTIONS:
@@ -272,7 +275,7 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
     trials = []
     best: tuple[tuple[float, ...], SequenceWorldModel] | None = None
     for q in setup.weightings:
-        config = make_config(name, max_epochs=setup.max_epochs, reward_weighting=q)
+        config = make_config(name, **{**setup.baseline, "max_epochs": setup.max_epochs, "reward_weighting": q})
         t = time.perf_counter()
         model = train_baseline(name, train, config, seed)
         seconds = time.perf_counter() - t

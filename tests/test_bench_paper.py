@@ -340,6 +340,36 @@ def test_fit_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyPatch) 
             paper.parse(["--fit", bad])
 
 
+def test_baseline_options_reach_every_world_model_baseline(monkeypatch: pytest.MonkeyPatch) -> None:
+    config, *_ = paper.parse(["--quick", "--max-epochs", "7", "--weightings", "0.5",
+                              "--baseline", '{"early_stopping": false, "patience": 3}'])
+    assert config.baseline == {"early_stopping": False, "patience": 3}
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def train_baseline(name, train, train_config, seed):
+        seen.append((name, train_config))
+        raise Stop
+
+    monkeypatch.setattr(runs, "train_baseline", train_baseline)
+    for name in ("gru", "transformer"):
+        with pytest.raises(Stop):
+            runs.run_baseline(name, "painting", 0, None, None, paper.setup_of(config), seed=5)  # type: ignore[arg-type]
+    assert [name for name, _ in seen] == ["gru", "transformer"]
+    for _, train_config in seen:
+        assert (train_config.early_stopping, train_config.patience) == (False, 3)
+        assert (train_config.max_epochs, train_config.reward_weighting) == (7, 0.5)
+    assert type(seen[1][1]).__name__ == "TransformerConfig"
+    # Fields of one baseline only, misspelt ones, and those the grid sets are usage errors.
+    for bad in ('{"layers": 3}', '{"early_stoping": false}', '{"max_epochs": 9}', '{"reward_weighting": 1}'):
+        with pytest.raises(SystemExit):
+            paper.parse(["--baseline", bad])
+    # Runs from before the option read as runs without it.
+    assert paper.LEGACY_DEFAULTS["baseline"] == {} == paper.FULL.baseline
+
+
 def test_quick_is_smaller_than_full_in_every_dimension() -> None:
     quick, full = paper.QUICK, paper.FULL
     assert len(quick.layouts) < len(full.layouts) and len(quick.sizes) < len(full.sizes)

@@ -60,6 +60,10 @@ class TrainConfig:
     """Upper bound on passes over the training episodes (the DBN gets the same number in the benchmark)."""
     patience: int = 10
     """Stop when the held-out loss has not improved for this many epochs (as the DBN)."""
+    early_stopping: bool = True
+    """Keep the weights of the best held-out epoch and stop after ``patience`` epochs without a better one.
+    False: run all ``max_epochs`` and keep the last weights (the net's loss is mostly the observations', whose
+    held-out minimum can come before a rare reward is learnt; the DBN's ``reward_early_stopping=False``)."""
     validation_fraction: float = 0.2
     """Fraction of episodes held out for early stopping; the split is the DBN's for the same seed."""
     reward_weighting: float = 0.0
@@ -314,7 +318,7 @@ class TrainReport:
     epochs: int
     """Epochs run."""
     best_epoch: int
-    """The epoch (1-based) whose weights were kept (best held-out loss)."""
+    """The epoch (1-based) whose weights were kept (best held-out loss; the last without early stopping)."""
     train_loss: list[float]
     """Mean loss per training step, per epoch."""
     validation_loss: list[float]
@@ -385,12 +389,12 @@ def fit_sequence_net(name: str, factory: NetFactory, dataset: Dataset, config: T
             with torch.no_grad():
                 score = float(_mean_loss(net, val, weights, config.min_scale)) if val is not None else train_losses[-1]
             val_losses.append(score)
-            if score < best - 1e-6:
-                best, best_epoch = score, epoch
+            if score < best - 1e-6 or not config.early_stopping:
+                best, best_epoch = min(best, score), epoch
                 best_state = {k: v.clone() for k, v in net.state_dict().items()}
             progress("fit", epoch / config.max_epochs, f"{name} epoch {epoch}: train {train_losses[-1]:.4f}, "
                                                         f"held-out {score:.4f}")
-            if epoch - best_epoch >= config.patience:
+            if config.early_stopping and epoch - best_epoch >= config.patience:
                 break
     net.load_state_dict(best_state)
     net.eval()

@@ -77,6 +77,17 @@ def test_same_seed_same_model_and_the_split_is_the_dbns(data: Any) -> None:
     assert a.report.validation_episodes == val.size
 
 
+def test_without_early_stopping_every_epoch_runs_and_the_last_weights_are_kept(data: Any) -> None:
+    last = train_baseline("gru", data, tiny_config("gru", max_epochs=5, patience=1, early_stopping=False), seed=2)
+    assert last.report.epochs == last.report.best_epoch == 5  # patience 1 would have stopped it otherwise
+    # The same run with early stopping that never triggers: the same epochs, the best one's weights.
+    best = train_baseline("gru", data, tiny_config("gru", max_epochs=5, patience=5), seed=2)
+    assert best.report.train_loss == last.report.train_loss
+    assert best.report.best_epoch == int(np.argmin(best.report.validation_loss)) + 1
+    same = np.array_equal(last.predict_dataset(data)[0], best.predict_dataset(data)[0])
+    assert same == (best.report.best_epoch == 5)
+
+
 @pytest.mark.parametrize("name", list(BASELINES))
 def test_step_by_step_equals_the_whole_sequence(name: str, trained: dict[str, Any], data: Any) -> None:
     """What planning computes one step at a time (with a tile half-way) is what training computed at once."""
