@@ -35,6 +35,8 @@ from bench.paper import (  # noqa: E402
 )
 
 MAY_DIFFER = ("sizes", "tasks", "seeds", "methods")
+SELECTING = ("selection", "validation_episodes")
+"""How a baseline's weighting is chosen among ``weightings``: no choice, and so free to differ, when there is one."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     configs = [{**LEGACY_DEFAULTS, **json.loads((run / "config.json").read_text())} for run in args.runs]
     for run, doc in zip(args.runs[1:], configs[1:], strict=True):
-        differ = sorted(k for k in doc if k not in MAY_DIFFER and doc[k] != configs[0][k])
+        free = MAY_DIFFER + (SELECTING if len(doc["weightings"]) == 1 else ())
+        differ = sorted(k for k in doc if k not in free and doc[k] != configs[0][k])
         if differ:
             raise SystemExit(f"{run} differs from {args.runs[0]} in {', '.join(differ)}: not one configuration")
     merged = dict(configs[0])

@@ -295,6 +295,16 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     paper.check_directory(dataclasses.replace(base, test_episodes=5, seeds=(2,)), tmp_path / "c")
     with pytest.raises(SystemExit, match="not one configuration"):
         paper_merge.main([str(tmp_path / "a"), str(tmp_path / "c"), "--out", str(tmp_path / "bad")])
+    # With one weighting there is nothing to select: runs that would select differently merge.
+    one = dataclasses.replace(base, weightings=(1.0,), methods=("gru",))
+    paper.check_directory(dataclasses.replace(one, seeds=(0,), selection="macro_f1"), tmp_path / "d")
+    paper.check_directory(dataclasses.replace(one, seeds=(1,)), tmp_path / "e")
+    paper_merge.main([str(tmp_path / "d"), str(tmp_path / "e"), "--out", str(tmp_path / "de"),
+                      "--plots", str(tmp_path / "img")])
+    assert json.loads((tmp_path / "de" / "config.json").read_text())["seeds"] == [0, 1]
+    paper.check_directory(dataclasses.replace(base, seeds=(1,), selection="macro_f1"), tmp_path / "f")
+    with pytest.raises(SystemExit, match="differs from .* in selection"):
+        paper_merge.main([str(tmp_path / "a"), str(tmp_path / "f"), "--out", str(tmp_path / "bad")])
 
 
 def test_discovery_options_reach_the_proposed_method(monkeypatch: pytest.MonkeyPatch) -> None:
