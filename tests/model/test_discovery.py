@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -218,44 +220,45 @@ def test_the_prequential_evidence_is_the_sum_of_block_by_block_held_out_gains() 
     assert _prequential_evidence(estimator, x, base, [*base, unit], blocks, 1, before_scores=shared) == evidence
 
 
-def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball_never_displaces_a_nut() -> None:
-    """``swap_units``: accepted = nut 0 and a ball one cell above nut 3 (it latches on most visits to
-    nut 3, which pass through it), pending = nuts 1-3: the three nuts replace the stray ball. With the
-    four nuts accepted, a pending stray ball replaces none of them."""
-    import math
-
-    from model.discovery import (
-        SerialMapper,
-        _ball_cost,
-        _best_swap,
-        _episode_blocks,
-        _features,
-        _memory_column,
-        _SearchContext,
-    )
+def _hand_built_tire(**options: Any) -> SimpleNamespace:
+    """A synthetic tire dataset (300 episodes) with the reward's search context, its Markov parents,
+    the prequential blocks and the uniform ball cost, and hand-built units: one on each nut, and a
+    stray ball one cell above nut 3 (it latches on most visits to nut 3, which pass through it)."""
+    from model.discovery import SerialMapper, _ball_cost, _episode_blocks, _features, _memory_column, _SearchContext
     from model.entropy import CountsEstimator
     from model.memory import MemoryUnit
 
     task = GridTask.tire()
     data = generate(task, 300, seed=3)
-    config = DiscoveryConfig(seed=3, swap_units=True, **PREQUENTIAL)
+    config = DiscoveryConfig(seed=3, **PREQUENTIAL, **options)
     feats = _features(data, config)
     ctx = _SearchContext(data, config, CountsEstimator(average_smoothing=True), feats, np.arange(0), np.arange(0),
                          np.random.default_rng(0), SerialMapper())
-    x = feats.targets["reward"]
-    base = [feats.parents["tool"], feats.parents["action"]]
-    blocks = _episode_blocks(data, config.prequential_blocks, config.seed)
-    cost = _ball_cost(data, feats, "uniform")
 
     def unit(cell: tuple[int, ...], name: str) -> tuple[MemoryUnit, object]:
         u = MemoryUnit(name, "tool", tuple(float(c) for c in cell), 0.5, "reward")
         return u, _memory_column(data, u, feats.step_rows)
 
-    nuts = [unit(cell, f"nut{i}") for i, cell in enumerate(task.events)]
-    stray = unit((task.events[3][0], task.events[3][1], 1), "stray")
+    return SimpleNamespace(
+        task=task, config=config, ctx=ctx, x=feats.targets["reward"],
+        base=[feats.parents["tool"], feats.parents["action"]],
+        blocks=_episode_blocks(data, config.prequential_blocks, config.seed), cost=_ball_cost(data, feats, "uniform"),
+        nuts=[unit(cell, f"nut{i}") for i, cell in enumerate(task.events)],
+        stray=unit((task.events[3][0], task.events[3][1], 1), "stray"))
+
+
+def test_pending_nuts_take_the_place_of_a_unit_a_cell_off_a_nut_but_a_stray_ball_never_displaces_a_nut() -> None:
+    """``swap_units``: accepted = nut 0 and a ball one cell above nut 3, pending = nuts 1-3: the three
+    nuts replace the stray ball. With the four nuts accepted, a pending stray ball replaces none of them."""
+    import math
+
+    from model.discovery import _best_swap
+
+    t = _hand_built_tire(swap_units=True)
+    ctx, x, base, blocks, cost, nuts, stray = t.ctx, t.x, t.base, t.blocks, t.cost, t.nuts, t.stray
 
     def guard_needed(units: list) -> float:  # the guard's threshold for units tried together
-        return config.evidence_nats + sum(cost(u) for u, _ in units) - math.lgamma(len(units) + 1)
+        return t.config.evidence_nats + sum(cost(u) for u, _ in units) - math.lgamma(len(units) + 1)
 
     swap = _best_swap(ctx, x, base, [nuts[0], stray], nuts[1:], blocks, cost, guard_needed(nuts[1:]))
     assert swap["kept"] and swap["replaces"] == 1 and swap["center"] == list(stray[0].center)
@@ -268,43 +271,18 @@ def test_a_refit_moves_a_unit_a_cell_off_a_nut_onto_it_and_leaves_the_four_nuts_
     """``refit_units``: accepted = nuts 0-2 and a ball one cell above nut 3; searched again given the
     three nuts, the stray ball's place goes to nut 3 itself, and the nuts stay where they are. With
     the four nuts accepted no refit is kept."""
-    from model.discovery import (
-        SerialMapper,
-        _ball_cost,
-        _episode_blocks,
-        _features,
-        _memory_column,
-        _refit_units,
-        _SearchContext,
-    )
-    from model.entropy import CountsEstimator
-    from model.memory import MemoryUnit
+    from model.discovery import _refit_units
 
-    task = GridTask.tire()
-    data = generate(task, 300, seed=3)
-    config = DiscoveryConfig(seed=3, refit_units=True, **PREQUENTIAL)
-    feats = _features(data, config)
-    ctx = _SearchContext(data, config, CountsEstimator(average_smoothing=True), feats, np.arange(0), np.arange(0),
-                         np.random.default_rng(0), SerialMapper())
-    x = feats.targets["reward"]
-    base = [feats.parents["tool"], feats.parents["action"]]
-    blocks = _episode_blocks(data, config.prequential_blocks, config.seed)
-    cost = _ball_cost(data, feats, "uniform")
+    t = _hand_built_tire(refit_units=True)
+    ctx, x, base, blocks, cost, nuts, stray = t.ctx, t.x, t.base, t.blocks, t.cost, t.nuts, t.stray
     steps = np.arange(x.shape[0])
-
-    def unit(cell: tuple[int, ...], name: str) -> tuple[MemoryUnit, object]:
-        u = MemoryUnit(name, "tool", tuple(float(c) for c in cell), 0.5, "reward")
-        return u, _memory_column(data, u, feats.step_rows)
-
-    nuts = [unit(cell, f"nut{i}") for i, cell in enumerate(task.events)]
-    stray = unit((task.events[3][0], task.events[3][1], 1), "stray")
     accepted = [*nuts[:3], stray]
     moves = _refit_units(ctx, x, base, accepted, steps, blocks, cost, (0, 0, 0))
     assert [m["index"] for m in moves] == [3] and moves[0]["margin_nats"] > 0
     assert moves[0]["from"]["center"] == list(stray[0].center)
     # The stray's id and place, nut 3's ball; the nuts' balls untouched.
     assert [u.id for u, _ in accepted] == ["nut0", "nut1", "nut2", "stray"]
-    assert accepted[3][0].center == tuple(float(c) for c in task.events[3]) and accepted[3][0].attribute == "tool"
+    assert accepted[3][0].center == tuple(float(c) for c in t.task.events[3]) and accepted[3][0].attribute == "tool"
     assert all(accepted[i][0] is nuts[i][0] for i in range(3))
     again = [*nuts[:3], stray]  # the same units, seeds and data: the same moves
     assert _refit_units(ctx, x, base, again, steps, blocks, cost, (0, 0, 0)) == moves
