@@ -494,10 +494,10 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
         _check_options(parser, "--fit", config.fit, lambda o: FitConfig.from_json({**o, "seed": 0}),
                        reserved=("seed", "max_epochs"), owner="the cell's and --max-epochs'")
     if config.baseline:
-        from model.baselines import TrainConfig
+        from model.baselines import BASELINES, make_config
 
-        # Fields of every baseline's config only (a Transformer's ``layers`` would not apply to the GRU).
-        _check_options(parser, "--baseline", config.baseline, lambda o: TrainConfig(**o),
+        # Valid for every baseline (a Transformer's ``layers`` would not apply to the GRU).
+        _check_options(parser, "--baseline", config.baseline, lambda o: [make_config(name, **o) for name in BASELINES],
                        reserved=("max_epochs", "reward_weighting"), owner="--max-epochs' and --weightings'")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
@@ -516,7 +516,7 @@ def _check_options(parser: argparse.ArgumentParser, flag: str, options: dict[str
         parser.error(f"{flag}: {', '.join(taken)} {'is' if len(taken) == 1 else 'are'} {owner}")
     try:
         build(options)
-    except (ConfigError, TypeError) as exc:
+    except ConfigError as exc:
         parser.error(f"{flag}: {exc}")
 
 
