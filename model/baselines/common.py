@@ -389,8 +389,11 @@ def fit_sequence_net(name: str, factory: NetFactory, dataset: Dataset, config: T
             with torch.no_grad():
                 score = float(_mean_loss(net, val, weights, config.min_scale)) if val is not None else train_losses[-1]
             val_losses.append(score)
-            if score < best - 1e-6 or not config.early_stopping:
-                best, best_epoch = min(best, score), epoch
+            improved = score < best - 1e-6
+            if improved:
+                best = score
+            if improved or not config.early_stopping:  # without early stopping the last epoch's weights are kept
+                best_epoch = epoch
                 best_state = {k: v.clone() for k, v in net.state_dict().items()}
             progress("fit", epoch / config.max_epochs, f"{name} epoch {epoch}: train {train_losses[-1]:.4f}, "
                                                         f"held-out {score:.4f}")
