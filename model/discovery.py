@@ -839,7 +839,7 @@ def _best_swap(
 def _refit_units(
     ctx: _SearchContext, x: np.ndarray, base: list[ParentColumn], accepted: list[tuple[MemoryUnit, ParentColumn]],
     steps: np.ndarray, blocks: list[np.ndarray], ball_cost: Callable[[MemoryUnit], float],
-    seed_tail: tuple[int, int, int],
+    round_key: tuple[int, int, int],
 ) -> list[dict[str, Any]]:
     """``DiscoveryConfig.refit_units``: coordinate search over the ``accepted`` units, in place.
 
@@ -849,8 +849,12 @@ def _refit_units(
     move is made, keeping the unit's id and place, and the search repeats from the new set, at most
     once per unit; the move with the largest margin goes first, so a stray ball is moved onto its
     event before a sound one is tried in the stray's part. A move leaves the number of units as it
-    is: a null dataset (no unit accepted) cannot gain one. Returns every move kept."""
+    is: a null dataset (no unit accepted) cannot gain one. Returns every move kept.
+
+    ``round_key``: ``(v_index, round_index, first_id)`` of the round, which seeds each search (with
+    the pass and the unit's index) apart from the round's own and its folds'."""
     config, estimator, dataset = ctx.config, ctx.estimator, ctx.dataset
+    v_index, round_index, first_id = round_key
     moves: list[dict[str, Any]] = []
     for attempt in range(len(accepted)):
         columns = base + [column for _, column in accepted]
@@ -858,9 +862,9 @@ def _refit_units(
         best: tuple[float, int, MemoryUnit, ParentColumn] | None = None
         for index, (unit, _) in enumerate(accepted):
             rest = [column for j, (_, column) in enumerate(accepted) if j != index]
-            rng = np.random.default_rng([config.seed, 31, *seed_tail, attempt, index])
-            ball = _best_ball(ctx, x, base + rest, steps, rng, (config.seed, *seed_tail[:2]),
-                              (seed_tail[2], 1000 + attempt, index))
+            rng = np.random.default_rng([config.seed, 31, v_index, round_index, first_id, attempt, index])
+            ball = _best_ball(ctx, x, base + rest, steps, rng, (config.seed, v_index, round_index),
+                              (first_id, 1000 + attempt, index))
             if ball is None or (ball.attribute, ball.center, ball.radius) == (unit.attribute, unit.center, unit.radius):
                 continue
             moved = dataclasses.replace(unit, attribute=ball.attribute, center=ball.center, radius=ball.radius)
