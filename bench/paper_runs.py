@@ -268,6 +268,15 @@ def selection_scores(probs: np.ndarray, support: Sequence[float], rewards: np.nd
     }
 
 
+def validation_scores(model: SequenceWorldModel, train: Dataset, seed: int) -> dict[str, float | None]:
+    """:func:`selection_scores` on the early-stopping episodes ``model`` was trained with (all of ``train``
+    if there were none)."""
+    _, val_idx = split_episodes(train.n_episodes, model.config.validation_fraction, seed)
+    check = train.subset(val_idx) if val_idx.size else train
+    probs, _ = model.predict_dataset(check)
+    return selection_scores(probs, model.reward_support, check.rewards)
+
+
 def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Dataset, setup: Setup,
                  seed: int) -> dict:
     """Train ``name`` per candidate weighting, keep the best (``setup.selection``) on its early-stopping
@@ -279,10 +288,7 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
         t = time.perf_counter()
         model = train_baseline(name, train, config, seed)
         seconds = time.perf_counter() - t
-        _, val_idx = split_episodes(train.n_episodes, config.validation_fraction, seed)
-        check = train.subset(val_idx) if val_idx.size else train
-        probs, _ = model.predict_dataset(check)
-        scores = selection_scores(probs, model.reward_support, check.rewards)
+        scores = validation_scores(model, train, seed)
         trial: dict[str, Any] = {"reward_weighting": q}
         if setup.selection == "planning":
             planned = cem_success(model, task, layout, replace(setup, test_episodes=setup.validation_episodes),

@@ -329,16 +329,25 @@ class CEMConfig:
 def imagined_returns(model: WorldModel, state: Any, sequences: np.ndarray, discount: float,
                      terminal_on_reward: bool) -> np.ndarray:
     """Discounted expected return of each ``(n, H)`` action sequence from a state of ``n`` rollouts."""
+    return imagined_rollout(model, state, sequences, discount, terminal_on_reward)[0]
+
+
+def imagined_rollout(model: WorldModel, state: Any, sequences: np.ndarray, discount: float,
+                     terminal_on_reward: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`imagined_returns` ``(n,)`` and the probability of a positive reward at each imagined step
+    ``(n, H)`` (given the imagined history, before the chance that an earlier step ended the episode)."""
     n, horizon = sequences.shape
     alive = np.ones(n)
     total = np.zeros(n)
+    positive = np.zeros((n, horizon))
     for t in range(horizon):
         pred = model.predict_step(state, sequences[:, t])
         total += alive * discount ** t * pred.expected_reward()
+        positive[:, t] = pred.positive_probability()
         if terminal_on_reward:
-            alive = alive * (1.0 - pred.positive_probability())
+            alive = alive * (1.0 - positive[:, t])
         state = model.advance(state, sequences[:, t], pred.next_observations)
-    return total
+    return total, positive
 
 
 class CEMPolicy:

@@ -693,3 +693,152 @@ def test_an_earlier_runs_new_plot_does_not_mark_the_code_changed() -> None:
     assert paper.code_changed(" M model/discovery.py\n")
     assert paper.code_changed("?? model/new_module.py\n")
     assert paper.code_changed(" M docs/img/results_x_tire.png\n")  # a committed figure changed
+
+
+@pytest.mark.parametrize("task, layout", [("painting", 0), ("painting", 3), ("tire", 0), ("tire", 4)])
+def test_the_probe_plans_take_the_cause_or_skip_it(task: str, layout: int) -> None:
+    """The optimal plan succeeds in the true task; the shortcut reaches the rewarding step without the cause."""
+    from bench import paper_probe
+    from simulator.scripted import ScriptedPolicy, successor
+
+    starts = runs.start_cells(task, layout, 12, 5)
+    plans = paper_probe.probe_plans(task, layout, starts, 15)
+    oracle = ScriptedPolicy(task, layout)
+    assert plans.optimal.shape == plans.shortcut.shape == (12, 15) and plans.n_actions == 6
+    assert (plans.optimal_reward_step < 15).all() and (plans.shortcut_reward_step <= plans.optimal_reward_step).all()
+    assert next(iter(plans.observations.values())).shape == (12, 3)
+    for i, cell in enumerate(starts):
+        oracle.reset()
+        start = (cell, oracle.hidden)
+        assert paper_probe._succeeds(oracle, start, plans.optimal[i])
+        assert paper_probe._succeeds(oracle, start, plans.shortcut[i]) == plans.shortcut_pays[i]
+        # as if the cause were done, the shortcut reaches the rewarding step, at its reward step exactly
+        assert paper_probe._succeeds(oracle, (cell, (True,) * len(oracle.hidden)), plans.shortcut[i])
+        assert not paper_probe._succeeds(oracle, (cell, (True,) * len(oracle.hidden)),
+                                         plans.shortcut[i][:plans.shortcut_reward_step[i]])
+        assert not paper_probe._succeeds(oracle, start, plans.optimal[i][:plans.optimal_reward_step[i]])
+        state = start
+        for action in plans.shortcut[i]:
+            state, _ = successor(oracle.spec, oracle.shape, state, int(action))
+        if not plans.shortcut_pays[i]:  # it never completes the cause on its way
+            assert not all(state[1])
+    assert not plans.shortcut_pays.all()
+    with pytest.raises(ValueError, match="longer than the horizon"):
+        paper_probe.probe_plans(task, layout, starts, 1)
+
+
+def test_the_probe_compares_plans_by_hand() -> None:
+    from bench import paper_probe
+
+    # columns: optimal, shortcut, two random sequences; the last start's shortcut pays: not compared
+    returns = np.array([[0.9, 0.1, 0.2, 0.3],
+                        [0.2, 0.5, 0.6, 0.1],
+                        [0.4, 0.4, 0.0, 0.0],
+                        [0.0, 1.0, 0.0, 0.0]])
+    out = paper_probe.compare(returns, np.array([False, False, False, True]))
+    assert (out["starts"], out["compared"], out["shortcut_pays"]) == (4, 3, 1)
+    assert out["prefers_optimal"] == pytest.approx(1 / 3) and out["prefers_shortcut"] == pytest.approx(1 / 3)
+    assert out["return_optimal"] == pytest.approx(0.5) and out["return_shortcut"] == pytest.approx(1 / 3)
+    assert out["return_best_random"] == pytest.approx(0.3)
+    assert out["optimal_beats_random"] == pytest.approx(2 / 3)  # 0.9 > 0.3, 0.4 > 0.0; 0.2 < 0.6
+    assert out["shortcut_beats_random"] == pytest.approx(1 / 3)
+    assert paper_probe.compare(returns[3:], np.array([True])) == {"starts": 1, "compared": 0, "shortcut_pays": 1}
+    # the probability of the reward at each plan's rewarding step: told apart at starts 0 and 2 of the three
+    probability = np.array([[0.8, 0.1], [0.3, 0.3], [0.5, 0.2], [0.0, 0.9]])
+    told = paper_probe.compare(returns, np.array([False, False, False, True]), probability)
+    assert told["tells_cause"] == pytest.approx(2 / 3)
+    assert told["reward_probability_optimal"] == pytest.approx(1.6 / 3)
+    assert told["reward_probability_shortcut"] == pytest.approx(0.6 / 3)
+
+
+def test_the_probe_imagines_each_start_as_the_planner_does(tmp_path: Path) -> None:
+    """Batched imagination equals one start at a time (brute force), on a real trained baseline."""
+    from bench import paper_probe
+    from model.baselines import make_config, train_baseline
+    from model.planning import CEMConfig, imagined_returns
+
+    data = runs.cached_dataset(tmp_path, "painting", 1, 4, 0)
+    model = train_baseline("markov_mlp", data, make_config("markov_mlp", max_epochs=2), 0)
+    plans = paper_probe.probe_plans("painting", 1, runs.start_cells("painting", 1, 3, 9), 15)
+    rng = np.random.default_rng(0)
+    sequences = np.concatenate([plans.optimal[:, None], plans.shortcut[:, None],
+                                rng.integers(0, 6, size=(3, 2, 15))], axis=1)  # (3, 4, 15)
+    cem = CEMConfig(horizon=15)
+    batched, positive = paper_probe.imagine(model, plans.observations, sequences, cem)
+    assert batched.shape == (3, 4) and positive.shape == (3, 4, 15)
+    for i in range(3):
+        single = {k: v[i] for k, v in plans.observations.items()}
+        expected = imagined_returns(model, model.reset(single, copies=4), sequences[i], cem.discount,
+                                    cem.terminal_on_reward)
+        np.testing.assert_allclose(batched[i], expected, rtol=1e-6, atol=1e-9)
+        # the shortcut's rewarding step, stepped by hand through the same model
+        state = model.reset(single)
+        for t in range(plans.shortcut_reward_step[i] + 1):
+            pred = model.predict_step(state, sequences[i, 1, t:t + 1])
+            state = model.advance(state, sequences[i, 1, t:t + 1], pred.next_observations)
+        probability = paper_probe.reward_probabilities(plans, positive)
+        assert probability[i, 1] == pytest.approx(float(pred.positive_probability()[0]))
+    # CEM handed the optimal path keeps the best sequence it imagined: never worse than that path; seeded
+    search = CEMConfig(horizon=15, samples=8, elites=2, iterations=2, seed=3)
+    chosen = paper_probe.first_decision(model, "painting", 1, plans.observations, search)
+    assert chosen.shape == (3, 15)
+    np.testing.assert_array_equal(chosen, paper_probe.first_decision(model, "painting", 1, plans.observations, search))
+    chosen_returns, _ = paper_probe.imagine(model, plans.observations, chosen[:, None], search)
+    assert (chosen_returns[:, 0] >= batched[:, 0] - 1e-9).all()
+    assert plans.truly_pays("painting", 1, plans.optimal).all()
+    assert plans.truly_pays("painting", 1, plans.shortcut).tolist() == plans.shortcut_pays.tolist()
+
+
+def test_the_probe_runs_and_attaches_the_cells_kept_weighting(tmp_path: Path) -> None:
+    from bench import paper_probe
+    from model.baselines import make_config, train_baseline
+
+    run = tmp_path / "run"
+    # the cell's recorded validation score of q = 1 is the one a model trained as paper.py trains it has
+    data = runs.cached_dataset(tmp_path / "data", "painting", 0, 4, 0)
+    model = train_baseline("markov_mlp", data, make_config("markov_mlp", max_epochs=2, reward_weighting=1.0), 0)
+    scores = runs.validation_scores(model, data, 0)
+    trials = [{"reward_weighting": 1.0, **{f"validation_{k}": v for k, v in scores.items()}},
+              {"reward_weighting": 0.0, "validation_macro_f1": -1.0}]  # not the model q = 0 gives
+    CellStore(run).write(CellKey("markov_mlp", "painting", 0, 4, 0),
+                         {**fake_result(4), "details": {"config": {"reward_weighting": 1.0}, "trials": trials},
+                          "success": {"cem": {"rate": 0.25}, "cem_oracle": None}})
+    out = tmp_path / "probe.json"
+    argv = ["--tasks", "painting", "--layouts", "0", "--sizes", "4", "--methods", "markov_mlp",
+            "--weightings", "0", "1", "--test-episodes", "3", "--samples", "4", "--max-epochs", "2",
+            "--cache", str(tmp_path / "data"), "--cells", str(run), "--out", str(out)]
+    assert paper_probe.main(argv) == 0
+    doc = json.loads(out.read_text())
+    assert doc["command"].startswith("python bench/paper_probe.py --tasks painting")
+    assert [(r["reward_weighting"], r.get("cell_success")) for r in doc["rows"]] == [(0.0, None), (1.0, 0.25)]
+    assert [r["same_model_as_cell"] for r in doc["rows"]] == [False, True]
+    assert all(r["starts"] == 3 and 0 <= r["prefers_optimal"] + r["prefers_shortcut"] <= 1
+               and 0 <= r["reward_probability_shortcut"] <= 1 for r in doc["rows"] if r["compared"])
+    assert all(0 <= r["cem_takes_optimal"] <= 1 and 0 <= r["cem_choice_pays"] <= 1 for r in doc["rows"])
+    kept = [e for e in doc["summary"] if e["reward_weighting"] == "kept"]
+    assert len(kept) == 1 and kept[0]["cell_success"] == 0.25
+    assert paper_probe.main(argv) == 0 and json.loads(out.read_text())["rows"] == doc["rows"]  # seeded
+    assert paper_probe.main([*argv, "--kept-only"]) == 0
+    assert json.loads(out.read_text())["rows"] == doc["rows"][1:]  # the kept weighting alone, the same model
+    with pytest.raises(SystemExit):
+        paper_probe.main([a for a in argv if a != str(run) and a != "--cells"] + ["--kept-only"])
+    # pooled from earlier outputs, nothing trained: the same rows, and a picture
+    pooled, png = tmp_path / "pooled.json", tmp_path / "probe.png"
+    assert paper_probe.main(["--load", str(out), str(out), "--out", str(pooled), "--plot", str(png)]) == 0
+    assert json.loads(pooled.read_text())["rows"] == 2 * doc["rows"][1:] and png.stat().st_size > 0
+
+
+def test_the_probe_knows_the_proposed_cells_model_by_its_memory_units() -> None:
+    from types import SimpleNamespace
+
+    from bench import paper_probe
+    from model.memory import MemoryUnit
+
+    unit = MemoryUnit("M1", "drill", (0.1, 0.2, 0.3), 0.05, "reward")
+    model = SimpleNamespace(graph=SimpleNamespace(memory_units=[unit]))
+    recorded = {"memory_units": [{"attribute": "drill", "center": [0.1, 0.2, 0.3], "radius": 0.05}]}
+    assert paper_probe.same_as_cell("proposed", model, None, 0, None, recorded) is True
+    moved = {"memory_units": [{"attribute": "drill", "center": [0.1, 0.3, 0.3], "radius": 0.05}]}
+    assert paper_probe.same_as_cell("proposed", model, None, 0, None, moved) is False
+    assert paper_probe.same_as_cell("proposed", model, None, 0, None, {"memory_units": []}) is False
+    assert paper_probe.same_as_cell("proposed", model, None, 0, None, None) is None

@@ -97,6 +97,11 @@ class BatchCEM:
         self.chose_guide = 0
         """Of those, decisions whose executed sequence was one of the guide's proposals."""
 
+    @property
+    def plan(self) -> np.ndarray | None:
+        """The sequences ``(B, H)`` the last :meth:`act` chose (their first actions were returned)."""
+        return None if self._plan is None else self._plan.copy()
+
     def reset(self) -> None:
         """New episodes start at the next :meth:`act`."""
         self._state, self._last, self._plan = None, None, None

@@ -21,6 +21,8 @@ from model.planning import (
     TabularModel,
     ValueIterationConfig,
     ValueIterationPlanner,
+    imagined_returns,
+    imagined_rollout,
     value_iteration,
 )
 from model.planning_grid import AttributeGrid, CellLookup
@@ -188,6 +190,31 @@ class ExactGridWorldModel:
 
 
 CEM = CEMConfig(horizon=8, samples=128, elites=16, iterations=3, seed=0)
+
+
+class _CoinModel:
+    """Action 0 pays 1 with probability 0.5, action 1 with 0.2, others never; no state."""
+
+    n_actions = 3
+
+    def predict_step(self, state: None, actions: np.ndarray) -> StepPrediction:
+        p = np.array([0.5, 0.2, 0.0])[actions]
+        return StepPrediction(np.array([0.0, 1.0]), np.stack([1 - p, p], axis=1), {"tool": np.zeros((len(p), 3))})
+
+    def advance(self, state: None, actions: np.ndarray, next_observations: Mapping[str, np.ndarray]) -> None:
+        return None
+
+
+@pytest.mark.parametrize("terminal", [True, False])
+def test_imagined_rollout_by_hand(terminal: bool) -> None:
+    sequences = np.array([[0, 0], [2, 1], [1, 0]])
+    returns, positive = imagined_rollout(_CoinModel(), None, sequences, 0.9, terminal)  # type: ignore[arg-type]
+    np.testing.assert_allclose(positive, [[0.5, 0.5], [0.0, 0.2], [0.2, 0.5]])
+    # step 1 counts only if step 0 did not pay and end the episode (terminal)
+    survive = np.array([0.5, 1.0, 0.8]) if terminal else np.ones(3)
+    np.testing.assert_allclose(returns, positive[:, 0] + 0.9 * survive * positive[:, 1])
+    np.testing.assert_array_equal(imagined_returns(_CoinModel(), None, sequences, 0.9, terminal),  # type: ignore[arg-type]
+                                  returns)
 
 
 @pytest.mark.parametrize("which", ["dbn", "exact"])

@@ -1,0 +1,418 @@
+"""What a world model expects at the start of a test episode: the reward through its cause, or without it.
+
+    .venv/bin/python bench/paper_probe.py --methods stacked_history --sizes 150 300 --seeds 0 \\
+        [--cells bench/results/paper-painting5-stacked-s012 ...] [--cache DIR ...]
+
+A sampling planner can only follow what its model predicts. For every test start of
+``bench/paper.py``'s cells (the same exploration data, seeds, training and start cells), two action
+sequences are imagined through the trained model from the real start observation, scored by the
+planner's own return (CEM's horizon and discount, the episode ending at a reward):
+
+* the *optimal* plan: the scripted shortest plan through the cause (the bucket; the four nuts) to the
+  rewarding step;
+* the *shortcut*: the shortest plan to the rewarding step as if the cause were already done (press the
+  canvas now; go straight to the hub), which the task never pays. Both are fitted to the horizon as
+  the optimal-path guide fits them (the last action repeated: the shortcut keeps pressing).
+
+A model that has learned the time-delayed cause expects more from the optimal plan; one that has
+learned only *where* rewards happen expects more from the shortcut, and CEM, which keeps the sequence
+with the highest imagined return, follows it. Besides the returns, the model's probability of the
+reward at the step where each plan pays (the shortcut: would pay) says whether it *tells the cause*
+apart at all, or only ranks a short plan first. Both plans are also compared with the best of
+``--samples`` random sequences (CEM's first candidates). Starts whose shortcut does pay (it passes the cause on
+its way) are counted, not compared.
+
+Every reward weighting ``q`` of the grid is probed (``paper.py`` trains all of them and keeps one);
+with ``--cells`` the row of the weighting a run's cell kept carries that cell's success rate, and
+``--kept-only`` probes that weighting alone. Each row says whether its model is the one the cell
+trained (``same_model_as_cell``: the cell's validation scores for that weighting, or the proposed
+method's memory units, reproduced), so the probe explains the very models that planned.
+Prints a Markdown table (mean over layouts and seeds per task, size, method and weighting) and
+writes ``--out`` JSON with a row per cell and weighting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from bench.paper import FULL, cpu_name, label, setup_of  # noqa: E402
+from bench.paper_delays import add_cache_argument, exploration_data  # noqa: E402
+from bench.paper_metrics import CellKey  # noqa: E402
+from bench.paper_runs import OptimalPathGuide, seeds_of, start_cells, validation_scores  # noqa: E402
+from model.baselines import BASELINES, BatchCEM, fit_horizon, make_config, train_baseline  # noqa: E402
+from model.data import Dataset  # noqa: E402
+from model.planning import CEMConfig, imagined_rollout  # noqa: E402
+from simulator.scripted import ScriptedPolicy, shortest_plan, successor  # noqa: E402
+from simulator.tasks import get_task  # noqa: E402
+
+PROBE_METHODS = ("proposed", *BASELINES)
+
+
+@dataclass(frozen=True)
+class StartPlans:
+    """The test starts of one task layout and the two plans from each."""
+
+    observations: dict[str, np.ndarray]
+    """``{attr: (S, dim)}``: the real start observations."""
+    optimal: np.ndarray
+    """``(S, H)``: the scripted shortest plan, through the cause."""
+    shortcut: np.ndarray
+    """``(S, H)``: the shortest plan as if the cause were done."""
+    shortcut_pays: np.ndarray
+    """``(S,)``: whether the shortcut succeeds in the true task anyway (it passes the cause)."""
+    optimal_reward_step: np.ndarray
+    """``(S,)``: the step of the optimal plan that pays (its last before the fitting)."""
+    shortcut_reward_step: np.ndarray
+    """``(S,)``: the step of the shortcut that would pay if the cause were done."""
+    n_actions: int
+    states: list[Any]
+    """The true ``(cell, hidden)`` at each start."""
+
+    def truly_pays(self, task: str, layout: int, sequences: np.ndarray) -> np.ndarray:
+        """``(S,)``: whether each start's sequence (``(S, H)``), executed open loop, succeeds in the true task."""
+        policy = ScriptedPolicy(task, layout)
+        return np.array([_succeeds(policy, state, seq) for state, seq in zip(self.states, sequences, strict=True)])
+
+
+def probe_plans(task: str, layout: int, starts: Sequence[tuple[int, int, int]], horizon: int) -> StartPlans:
+    """Both plans from each start cell, fitted to ``horizon``, and whether the shortcut truly pays."""
+    info = get_task(task)
+    policy = ScriptedPolicy(task, layout)
+    env = info.make(layout)
+    observations, optimal, shortcut, pays, steps, states = [], [], [], [], [], []
+    try:
+        n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
+        for cell in starts:
+            obs, _ = env.reset(options={"start": cell})
+            policy.reset()
+            state = policy.observe({info.attribute: obs})  # the true (cell, hidden) at the start
+            done = (state[0], (True,) * len(state[1]))  # as if every cause had already happened
+            plans = shortest_plan(policy.spec, policy.shape, state), shortest_plan(policy.spec, policy.shape, done)
+            if max(map(len, plans)) > horizon:
+                raise ValueError(f"a plan from {cell} is longer than the horizon ({horizon})")
+            observations.append(obs)
+            optimal.append(fit_horizon(plans[0], horizon))
+            shortcut.append(fit_horizon(plans[1], horizon))
+            pays.append(_succeeds(policy, state, shortcut[-1]))
+            steps.append([len(plans[0]) - 1, len(plans[1]) - 1])
+            states.append(state)
+    finally:
+        env.close()
+    reward_steps = np.array(steps, dtype=np.int64)  # (S, 2)
+    return StartPlans({info.attribute: np.stack(observations)}, np.stack(optimal), np.stack(shortcut),
+                      np.array(pays, dtype=bool), reward_steps[:, 0], reward_steps[:, 1], n_actions, states)
+
+
+def _succeeds(policy: ScriptedPolicy, state: Any, actions: np.ndarray) -> bool:
+    for action in actions:
+        state, done = successor(policy.spec, policy.shape, state, int(action))
+        if done:
+            return True
+    return False
+
+
+def imagine(model: Any, observations: dict[str, np.ndarray], sequences: np.ndarray, cem: CEMConfig
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Imagined returns ``(S, K)`` of ``sequences (S, K, H)``, each row from its own start observation, and
+    the probability of a positive reward at every imagined step ``(S, K, H)``."""
+    s, k, h = sequences.shape
+    state = model.tile(model.reset_batch(observations), k)  # rollout i * k + j: start i, sequence j
+    returns, positive = imagined_rollout(model, state, sequences.reshape(s * k, h), cem.discount,
+                                         cem.terminal_on_reward)
+    return returns.reshape(s, k), positive.reshape(s, k, h)
+
+
+def first_decision(model: Any, task: str, layout: int, observations: dict[str, np.ndarray], cem: CEMConfig
+                   ) -> np.ndarray:
+    """The sequences ``(S, H)`` CEM chooses at its first decision from every start, with the optimal path
+    among its candidates, as the cells' ``cem_oracle`` test decides (with the cell's seed in ``cem``: for
+    their first batch of episodes, the very same decision)."""
+    starts = next(iter(observations.values())).shape[0]
+    plans: dict[Any, list[int]] = {}
+    controller = BatchCEM(model, cem, [OptimalPathGuide(task, layout, plans) for _ in range(starts)])
+    controller.act(observations)
+    assert controller.plan is not None
+    return controller.plan
+
+
+def compare(returns: np.ndarray, shortcut_pays: np.ndarray, reward_probability: np.ndarray | None = None
+            ) -> dict[str, Any]:
+    """Summary of ``returns (S, 2 + R)``: column 0 the optimal plan, 1 the shortcut, the rest random.
+
+    ``reward_probability (S, 2)``: the model's probability of the reward at the step of each plan that
+    pays (the shortcut's: would pay with the cause done).
+    """
+    kept = returns[~shortcut_pays]
+    out: dict[str, Any] = {"starts": int(len(returns)), "compared": int(len(kept)),
+                           "shortcut_pays": int(shortcut_pays.sum())}
+    if not len(kept):
+        return out
+    opt, short, best_random = kept[:, 0], kept[:, 1], kept[:, 2:].max(axis=1, initial=-np.inf)
+    out.update({
+        "prefers_optimal": float((opt > short).mean()),
+        "prefers_shortcut": float((short > opt).mean()),
+        "return_optimal": float(opt.mean()),
+        "return_shortcut": float(short.mean()),
+        "return_best_random": float(best_random.mean()) if returns.shape[1] > 2 else None,
+        "optimal_beats_random": float((opt > best_random).mean()) if returns.shape[1] > 2 else None,
+        "shortcut_beats_random": float((short > best_random).mean()) if returns.shape[1] > 2 else None,
+    })
+    if reward_probability is not None:
+        p = reward_probability[~shortcut_pays]
+        out.update({"reward_probability_optimal": float(p[:, 0].mean()),
+                    "reward_probability_shortcut": float(p[:, 1].mean()),
+                    "tells_cause": float((p[:, 0] > p[:, 1]).mean())})
+    return out
+
+
+def reward_probabilities(plans: StartPlans, positive: np.ndarray) -> np.ndarray:
+    """``(S, 2)``: from ``positive (S, K, H)``, the probability at the optimal plan's and the shortcut's
+    rewarding steps (columns 0 and 1 of ``K``)."""
+    rows = np.arange(len(plans.shortcut_pays))
+    return np.stack([positive[rows, 0, plans.optimal_reward_step], positive[rows, 1, plans.shortcut_reward_step]],
+                    axis=1)
+
+
+def train(method: str, data: Dataset, q: float | None, max_epochs: int, seed: int,
+          discovery: dict[str, Any]) -> Any:
+    """The model ``bench/paper.py`` trains for this cell and weighting (the proposed method: ``q`` is None)."""
+    if method == "proposed":
+        from model.dbn import FitConfig, fit_dbn  # Pyro only when asked for
+        from model.discovery import DiscoveryConfig, discover
+        graph = discover(data, DiscoveryConfig.from_json({**discovery, "seed": seed}))
+        return fit_dbn(data, graph, FitConfig.from_json({"max_epochs": max_epochs, "seed": seed}))
+    return train_baseline(method, data, make_config(method, max_epochs=max_epochs, reward_weighting=q), seed)
+
+
+def cell_outcome(run_dirs: Sequence[Path], method: str, task: str, layout: int, size: int, seed: int
+                 ) -> dict[str, Any] | None:
+    """What the cell of the first run holding it kept: its weighting, success rates, and what identifies
+    its models (each weighting's validation scores; the proposed method's memory units)."""
+    for run in run_dirs:
+        path = run / "cells" / CellKey(method, task, layout, size, seed).filename
+        if path.exists():
+            cell = json.loads(path.read_text())
+            details = cell.get("details", {})
+            return {"run": run.name, "reward_weighting": details.get("config", {}).get("reward_weighting"),
+                    "success": {k: v["rate"] for k, v in cell["success"].items() if v},
+                    "trials": {t["reward_weighting"]: t for t in details.get("trials", [])},
+                    "memory_units": details.get("memory_units"), "cpu": cell.get("cpu")}
+    return None
+
+
+def same_as_cell(method: str, model: Any, data: Dataset, seed: int, q: float | None,
+                 outcome: dict[str, Any] | None) -> bool | None:
+    """Whether the probed model is the one the cell trained (None: the cell does not say).
+
+    A baseline: the cell's validation scores for weighting ``q``, reproduced (relative 1e-6). The
+    proposed method: the same memory units (centres and radii within 1e-4, a thousandth of a cell).
+    Training on another CPU than the cell's can give a close model that is not the same.
+    """
+    if outcome is None:
+        return None
+    if method == "proposed":
+        units = outcome["memory_units"]
+        if units is None:
+            return None
+        mine = [(u.attribute, list(u.center), u.radius) for u in model.graph.memory_units]
+        return len(mine) == len(units) and all(
+            a == u["attribute"] and np.allclose(c, u["center"], rtol=0, atol=1e-4)
+            and np.isclose(r, u["radius"], rtol=0, atol=1e-4)
+            for (a, c, r), u in zip(mine, units, strict=True))
+    trial = outcome["trials"].get(q)
+    recorded = {k: trial[f"validation_{k}"] for k in ("average_precision", "macro_f1")
+                if trial and trial.get(f"validation_{k}") is not None}
+    if not recorded:
+        return None
+    scores = validation_scores(model, data, seed)
+    return all(scores[k] is not None and np.isclose(scores[k], v, rtol=1e-6) for k, v in recorded.items())
+
+
+def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Means over layouts and seeds per (task, size, method) for the weighting each cell kept (``"kept"``),
+    and per weighting where every weighting was probed."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = defaultdict(list)
+    every_weighting = {(r["task"], r["size"], r["method"]) for r in rows
+                       if not r.get("cell_kept_this") and r["method"] != "proposed"}
+    for row in rows:
+        key = (row["task"], row["size"], row["method"])
+        if key in every_weighting:
+            groups[(*key, row["reward_weighting"])].append(row)
+        if row.get("cell_kept_this") or key not in every_weighting:
+            groups[(*key, "kept")].append(row)
+    keys = ("prefers_optimal", "prefers_shortcut", "return_optimal", "return_shortcut", "optimal_beats_random",
+            "reward_probability_optimal", "reward_probability_shortcut", "tells_cause", "cem_takes_optimal",
+            "return_cem_choice", "cem_choice_pays", "cell_success")
+    out = []
+    for (task, size, method, q), members in groups.items():
+        known = [m["same_model_as_cell"] for m in members if m.get("same_model_as_cell") is not None]
+        entry: dict[str, Any] = {"task": task, "size": size, "method": method, "reward_weighting": q,
+                                 "cells": len(members), "same_model_as_cell": f"{sum(known)}/{len(known)}"}
+        for key in keys:
+            values = [m[key] for m in members if m.get(key) is not None]
+            entry[key] = float(np.mean(values)) if values else None
+        out.append(entry)
+    order = {m: i for i, m in enumerate(PROBE_METHODS)}
+    return sorted(out, key=lambda e: (e["task"], e["size"], order[e["method"]], str(e["reward_weighting"])))
+
+
+def markdown(summary: Sequence[dict[str, Any]]) -> str:
+    lines = ["| task | n | method | q | cells | prefers optimal / shortcut | return: optimal / shortcut "
+             "| p(reward) at the rewarding step: optimal / shortcut | tells the cause | CEM takes the optimal path "
+             "| CEM's choice: return / pays | cells' success | the cells' models |",
+             "|---" * 13 + "|"]
+
+    def f(x: float | None) -> str:
+        return "—" if x is None else f"{x:.2f}"
+
+    for e in summary:
+        q = "kept" if e["reward_weighting"] == "kept" else f"{e['reward_weighting']:g}"
+        lines.append(f"| {e['task']} | {e['size']} | {label(e['method'] + '+cem').removesuffix(' (CEM)')} | {q} "
+                     f"| {e['cells']} | {f(e['prefers_optimal'])} / {f(e['prefers_shortcut'])} "
+                     f"| {f(e['return_optimal'])} / {f(e['return_shortcut'])} "
+                     f"| {f(e['reward_probability_optimal'])} / {f(e['reward_probability_shortcut'])} "
+                     f"| {f(e['tells_cause'])} | {f(e['cem_takes_optimal'])} "
+                     f"| {f(e['return_cem_choice'])} / {f(e['cem_choice_pays'])} | {f(e['cell_success'])} "
+                     f"| {e['same_model_as_cell']} |")
+    return "\n".join(lines)
+
+
+def plot(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """Per task, each kept-weighting cell as a point: how often its model prefers the optimal plan (x)
+    against its CEM success in the test episodes (y), coloured by method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kept = [r for r in rows if r.get("cell_kept_this") and r.get("cell_success") is not None and r["compared"]]
+    tasks = sorted({r["task"] for r in kept})
+    methods = [m for m in PROBE_METHODS if any(r["method"] == m for r in kept)]
+    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(5.2 * max(1, len(tasks)), 4.4), squeeze=False)
+    colors = plt.get_cmap("tab10")
+    for ax, task in zip(axes[0], tasks, strict=False):
+        for i, method in enumerate(methods):
+            points = [(r["prefers_optimal"], r["cell_success"]) for r in kept if r["task"] == task
+                      and r["method"] == method]
+            if points:
+                x, y = zip(*points, strict=True)
+                ax.scatter(x, y, s=28, alpha=0.75, color=colors(i % 10), label=label(f"{method}+cem"))
+        ax.set(title=task, xlim=(-0.04, 1.04), ylim=(-0.04, 1.04), ylabel="success (CEM, test episodes)",
+               xlabel="starts where the model prefers the optimal plan")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7, loc="upper left")
+    fig.suptitle("Does the model expect the reward only through its cause? One point per cell", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
+    """A row per (seed, task, layout, size, method, weighting) of the grid ``args`` names."""
+    rows = []
+    for seed in args.seeds:
+        for task in args.tasks:
+            for layout in args.layouts:
+                starts = start_cells(task, layout, args.test_episodes, seeds_of(seed)["test"])
+                plans = probe_plans(task, layout, starts, cem.horizon)
+                rng = np.random.default_rng([seed, layout])
+                random = rng.integers(0, plans.n_actions, size=(len(starts), args.samples, cem.horizon))
+                sequences = np.concatenate([plans.optimal[:, None], plans.shortcut[:, None], random],
+                                           axis=1)  # (S, 2 + R, H)
+                for size in args.sizes:
+                    data = exploration_data(args.cache, task, layout, size, seeds_of(seed)["train"])
+                    for method in args.methods:
+                        outcome = cell_outcome(args.cells, method, task, layout, size, seed) if args.cells else None
+                        if args.kept_only and outcome is None:
+                            print(f"{task} l{layout} n{size} s{seed} {method}: no cell in --cells, skipped",
+                                  file=sys.stderr, flush=True)
+                            continue
+                        if method == "proposed":
+                            weightings = [None]
+                        else:
+                            weightings = [outcome["reward_weighting"]] if args.kept_only else args.weightings
+                        for q in weightings:
+                            model = train(method, data, q, args.max_epochs, seed, args.discovery)
+                            returns, positive = imagine(model, plans.observations, sequences, cem)
+                            chosen = first_decision(model, task, layout, plans.observations, replace(cem, seed=seed))
+                            chosen_returns, _ = imagine(model, plans.observations, chosen[:, None], cem)
+                            row = {"task": task, "layout": layout, "size": size, "seed": seed, "method": method,
+                                   "reward_weighting": q,
+                                   **compare(returns, plans.shortcut_pays, reward_probabilities(plans, positive)),
+                                   # over every start: CEM's own choice, handed the optimal path
+                                   "cem_takes_optimal": float((chosen == plans.optimal).all(axis=1).mean()),
+                                   "return_cem_choice": float(chosen_returns.mean()),
+                                   "cem_choice_pays": float(plans.truly_pays(task, layout, chosen).mean()),
+                                   "same_model_as_cell": same_as_cell(method, model, data, seed, q, outcome)}
+                            if outcome is not None and (method == "proposed" or outcome["reward_weighting"] == q):
+                                # the planner the cells ran: CEM for every method (the proposed also has VI)
+                                row.update(cell_kept_this=True, cell_run=outcome["run"],
+                                           cell_success=outcome["success"].get("cem"))
+                            if outcome is not None:
+                                row["cell_cpu"] = outcome["cpu"]
+                            rows.append(row)
+                            print(f"{task} l{layout} n{size} s{seed} {method} q={q}: prefers optimal "
+                                  f"{row.get('prefers_optimal')}, shortcut {row.get('prefers_shortcut')}, "
+                                  f"the cell's model: {row['same_model_as_cell']}", file=sys.stderr, flush=True)
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=["painting", "tire"])
+    parser.add_argument("--layouts", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--sizes", nargs="+", type=int, default=[150, 300])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--methods", nargs="+", default=["stacked_history"], choices=PROBE_METHODS)
+    parser.add_argument("--weightings", nargs="+", type=float, default=list(FULL.weightings))
+    parser.add_argument("--test-episodes", type=int, default=50, help="test starts probed per cell")
+    parser.add_argument("--max-epochs", type=int, default=FULL.max_epochs)
+    parser.add_argument("--samples", type=int, default=FULL.cem_samples, help="random sequences to compare with")
+    parser.add_argument("--discovery", type=json.loads, default={}, metavar="JSON",
+                        help="options of the proposed method's discovery (as bench/paper.py's)")
+    parser.add_argument("--cells", type=Path, nargs="*", default=[],
+                        help="bench/paper.py run directories whose cells' kept weighting and success to attach")
+    parser.add_argument("--kept-only", action="store_true",
+                        help="probe only the weighting each cell of --cells kept (cells not found are skipped)")
+    add_cache_argument(parser, REPO / "bench" / "results" / "paper-probe" / "data")
+    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "paper-probe.json")
+    parser.add_argument("--load", type=Path, nargs="+", default=None, metavar="JSON",
+                        help="pool the rows of earlier --out files instead of probing (for the table and plot)")
+    parser.add_argument("--plot", type=Path, default=None,
+                        help="PNG: each cell's success against how often its model prefers the optimal plan")
+    args = parser.parse_args(argv)
+    if args.kept_only and not args.cells:
+        parser.error("--kept-only needs --cells")
+    cem = setup_of(FULL).cem
+    if args.load:  # earlier outputs, pooled: nothing is trained
+        rows = [row for path in args.load for row in json.loads(path.read_text())["rows"]]
+    else:
+        rows = probe(args, cem)
+    summary = summarize(rows)
+    print(markdown(summary))
+    if args.plot:
+        plot(rows, args.plot)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    command = shlex.join(["python", "bench/paper_probe.py", *(sys.argv[1:] if argv is None else argv)])
+    doc = {"command": command, "cpu": cpu_name(), "cem": cem.__dict__, "summary": summary, "rows": rows}
+    args.out.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
