@@ -10,17 +10,20 @@ planner's own return (CEM's horizon and discount, the episode ending at a reward
 
 * the *optimal* plan: the scripted shortest plan through the cause (the bucket; the four nuts) to the
   rewarding step;
-* the *shortcut*: the shortest plan to the rewarding step as if the cause were already done (press the
-  canvas now; go straight to the hub), which the task never pays. Both are fitted to the horizon as
-  the optimal-path guide fits them (the last action repeated: the shortcut keeps pressing).
+* the *shortcut*: the shortest way to the optimal plan's rewarding step (the same cell, the same last
+  action: the same press of the canvas, the same arrival at the hub) that does not go by the cause,
+  which the task never pays. Both are fitted to the horizon as the optimal-path guide fits them (the
+  last action repeated: both keep pressing). Ending on the same step, the two differ only in their
+  history: a model without memory predicts the same reward at both ends.
 
 A model that has learned the time-delayed cause expects more from the optimal plan; one that has
-learned only *where* rewards happen expects more from the shortcut, and CEM, which keeps the sequence
-with the highest imagined return, follows it. Besides the returns, the model's probability of the
-reward at the step where each plan pays (the shortcut: would pay) says whether it *tells the cause*
-apart at all, or only ranks a short plan first. Both plans are also compared with the best of
-``--samples`` random sequences (CEM's first candidates). Starts whose shortcut does pay (it passes the cause on
-its way) are counted, not compared.
+learned only *where* rewards happen expects more from the shortcut (it is shorter), and CEM, which
+keeps the sequence with the highest imagined return, follows it. The model's probability of the
+reward at the last step of each plan says whether it tells the two histories apart at all. CEM's
+own first decision from each start, with the optimal path among its candidates (the cells'
+``cem_oracle`` test), says what the planner makes of it, and whether its choice truly pays. Both
+plans are also compared with the best of ``--samples`` random sequences. Starts whose shortcut
+cannot avoid the cause are counted, not compared.
 
 Every reward weighting ``q`` of the grid is probed (``paper.py`` trains all of them and keeps one);
 with ``--cells`` the row of the weighting a run's cell kept carries that cell's success rate, and
@@ -58,6 +61,7 @@ from model.data import Dataset  # noqa: E402
 from model.planning import CEMConfig, imagined_rollout  # noqa: E402
 from simulator.scripted import ScriptedPolicy, shortest_plan, successor  # noqa: E402
 from simulator.tasks import get_task  # noqa: E402
+from simulator.tire import TireLayout  # noqa: E402
 
 PROBE_METHODS = ("proposed", *BASELINES)
 
@@ -71,13 +75,13 @@ class StartPlans:
     optimal: np.ndarray
     """``(S, H)``: the scripted shortest plan, through the cause."""
     shortcut: np.ndarray
-    """``(S, H)``: the shortest plan as if the cause were done."""
+    """``(S, H)``: the shortest way to the same rewarding step not by the cause."""
     shortcut_pays: np.ndarray
     """``(S,)``: whether the shortcut succeeds in the true task anyway (it passes the cause)."""
     optimal_reward_step: np.ndarray
     """``(S,)``: the step of the optimal plan that pays (its last before the fitting)."""
     shortcut_reward_step: np.ndarray
-    """``(S,)``: the step of the shortcut that would pay if the cause were done."""
+    """``(S,)``: the step of the shortcut that is the optimal plan's rewarding step."""
     n_actions: int
     states: list[Any]
     """The true ``(cell, hidden)`` at each start."""
@@ -100,8 +104,8 @@ def probe_plans(task: str, layout: int, starts: Sequence[tuple[int, int, int]], 
             obs, _ = env.reset(options={"start": cell})
             policy.reset()
             state = policy.observe({info.attribute: obs})  # the true (cell, hidden) at the start
-            done = (state[0], (True,) * len(state[1]))  # as if every cause had already happened
-            plans = shortest_plan(policy.spec, policy.shape, state), shortest_plan(policy.spec, policy.shape, done)
+            best = shortest_plan(policy.spec, policy.shape, state)
+            plans = best, shortcut_to_the_same_step(policy, state, best)
             if max(map(len, plans)) > horizon:
                 raise ValueError(f"a plan from {cell} is longer than the horizon ({horizon})")
             observations.append(obs)
@@ -115,6 +119,41 @@ def probe_plans(task: str, layout: int, starts: Sequence[tuple[int, int, int]], 
     reward_steps = np.array(steps, dtype=np.int64)  # (S, 2)
     return StartPlans({info.attribute: np.stack(observations)}, np.stack(optimal), np.stack(shortcut),
                       np.array(pays, dtype=bool), reward_steps[:, 0], reward_steps[:, 1], n_actions, states)
+
+
+def shortcut_to_the_same_step(policy: ScriptedPolicy, start: Any, optimal: Sequence[int]) -> list[int]:
+    """The shortest way from ``start`` to the rewarding step of ``optimal`` -- its last cell, then its last
+    action -- by cell moves that never enter the cause's cells (the bucket; the nuts) or the hub.
+
+    Ending on the same step as the optimal plan makes the two plans differ in their history only: a
+    model without memory predicts the same reward at both ends.
+    """
+    state = start
+    for action in optimal[:-1]:
+        state, _ = successor(policy.spec, policy.shape, state, int(action))
+    target = state[0]
+    spec = policy.spec
+    # the cause's cells, and the hub before the last step (arriving there is the rewarding step)
+    avoid = {*spec.nuts, spec.hub} if isinstance(spec, TireLayout) else {spec.bucket}
+    parent: dict[Any, tuple[Any, int] | None] = {start[0]: None}
+    frontier = [start[0]]
+    while target not in parent:  # breadth-first over cells (the layout's walls and the board still block)
+        nxt = []
+        for cell in frontier:
+            for action in range(6):
+                moved, blocker = policy.spec.transition(cell, action, policy.shape)
+                if blocker is None and moved not in parent and moved not in avoid:
+                    parent[moved] = (cell, action)
+                    nxt.append(moved)
+        if not nxt:
+            raise ValueError(f"cell {target} cannot be reached from {start[0]}")
+        frontier = nxt
+    path: list[int] = []
+    cell = target
+    while parent[cell] is not None:
+        cell, action = parent[cell]  # type: ignore[misc]
+        path.append(action)
+    return path[::-1] + [int(optimal[-1])]
 
 
 def _succeeds(policy: ScriptedPolicy, state: Any, actions: np.ndarray) -> bool:
@@ -174,8 +213,7 @@ def compare(returns: np.ndarray, shortcut_pays: np.ndarray, reward_probability: 
     if reward_probability is not None:
         p = reward_probability[~shortcut_pays]
         out.update({"reward_probability_optimal": float(p[:, 0].mean()),
-                    "reward_probability_shortcut": float(p[:, 1].mean()),
-                    "tells_cause": float((p[:, 0] > p[:, 1]).mean())})
+                    "reward_probability_shortcut": float(p[:, 1].mean())})
     return out
 
 
@@ -255,8 +293,8 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         if row.get("cell_kept_this") or key not in every_weighting:
             groups[(*key, "kept")].append(row)
     keys = ("prefers_optimal", "prefers_shortcut", "return_optimal", "return_shortcut", "optimal_beats_random",
-            "reward_probability_optimal", "reward_probability_shortcut", "tells_cause", "cem_takes_optimal",
-            "return_cem_choice", "cem_choice_pays", "cell_success")
+            "reward_probability_optimal", "reward_probability_shortcut", "cem_takes_optimal",
+            "return_cem_choice", "cem_choice_pays", "cell_success", "cell_success_optimal_path")
     out = []
     for (task, size, method, q), members in groups.items():
         known = [m["same_model_as_cell"] for m in members if m.get("same_model_as_cell") is not None]
@@ -272,9 +310,9 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def markdown(summary: Sequence[dict[str, Any]]) -> str:
     lines = ["| task | n | method | q | cells | prefers optimal / shortcut | return: optimal / shortcut "
-             "| p(reward) at the rewarding step: optimal / shortcut | tells the cause | CEM takes the optimal path "
-             "| CEM's choice: return / pays | cells' success | the cells' models |",
-             "|---" * 13 + "|"]
+             "| p(reward) at the rewarding step: optimal / shortcut | CEM takes the optimal path "
+             "| CEM's choice: return / pays | cells' success: CEM / + optimal path | the cells' models |",
+             "|---" * 12 + "|"]
 
     def f(x: float | None) -> str:
         return "—" if x is None else f"{x:.2f}"
@@ -285,8 +323,9 @@ def markdown(summary: Sequence[dict[str, Any]]) -> str:
                      f"| {e['cells']} | {f(e['prefers_optimal'])} / {f(e['prefers_shortcut'])} "
                      f"| {f(e['return_optimal'])} / {f(e['return_shortcut'])} "
                      f"| {f(e['reward_probability_optimal'])} / {f(e['reward_probability_shortcut'])} "
-                     f"| {f(e['tells_cause'])} | {f(e['cem_takes_optimal'])} "
-                     f"| {f(e['return_cem_choice'])} / {f(e['cem_choice_pays'])} | {f(e['cell_success'])} "
+                     f"| {f(e['cem_takes_optimal'])} "
+                     f"| {f(e['return_cem_choice'])} / {f(e['cem_choice_pays'])} "
+                     f"| {f(e['cell_success'])} / {f(e['cell_success_optimal_path'])} "
                      f"| {e['same_model_as_cell']} |")
     return "\n".join(lines)
 
@@ -362,7 +401,8 @@ def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
                             if outcome is not None and (method == "proposed" or outcome["reward_weighting"] == q):
                                 # the planner the cells ran: CEM for every method (the proposed also has VI)
                                 row.update(cell_kept_this=True, cell_run=outcome["run"],
-                                           cell_success=outcome["success"].get("cem"))
+                                           cell_success=outcome["success"].get("cem"),
+                                           cell_success_optimal_path=outcome["success"].get("cem_oracle"))
                             if outcome is not None:
                                 row["cell_cpu"] = outcome["cpu"]
                             rows.append(row)

@@ -722,7 +722,16 @@ def test_the_probe_plans_take_the_cause_or_skip_it(task: str, layout: int) -> No
             state, _ = successor(oracle.spec, oracle.shape, state, int(action))
         if not plans.shortcut_pays[i]:  # it never completes the cause on its way
             assert not all(state[1])
-    assert not plans.shortcut_pays.all()
+        # both plans end on the same step: the same cell, then the same last action
+        ends = []
+        for plan, step in ((plans.optimal[i], plans.optimal_reward_step[i]),
+                           (plans.shortcut[i], plans.shortcut_reward_step[i])):
+            at = start
+            for action in plan[:step]:
+                at, _ = successor(oracle.spec, oracle.shape, at, int(action))
+            ends.append((at[0], int(plan[step])))
+        assert ends[0] == ends[1]
+    assert not plans.shortcut_pays.any()  # on these grids a way round the cause always exists
     with pytest.raises(ValueError, match="longer than the horizon"):
         paper_probe.probe_plans(task, layout, starts, 1)
 
@@ -743,10 +752,9 @@ def test_the_probe_compares_plans_by_hand() -> None:
     assert out["optimal_beats_random"] == pytest.approx(2 / 3)  # 0.9 > 0.3, 0.4 > 0.0; 0.2 < 0.6
     assert out["shortcut_beats_random"] == pytest.approx(1 / 3)
     assert paper_probe.compare(returns[3:], np.array([True])) == {"starts": 1, "compared": 0, "shortcut_pays": 1}
-    # the probability of the reward at each plan's rewarding step: told apart at starts 0 and 2 of the three
+    # the probability of the reward at each plan's rewarding step, over the three compared starts
     probability = np.array([[0.8, 0.1], [0.3, 0.3], [0.5, 0.2], [0.0, 0.9]])
     told = paper_probe.compare(returns, np.array([False, False, False, True]), probability)
-    assert told["tells_cause"] == pytest.approx(2 / 3)
     assert told["reward_probability_optimal"] == pytest.approx(1.6 / 3)
     assert told["reward_probability_shortcut"] == pytest.approx(0.6 / 3)
 
