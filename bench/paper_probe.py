@@ -330,31 +330,36 @@ def markdown(summary: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def plot(rows: Sequence[dict[str, Any]], path: Path) -> None:
-    """Per task, each kept-weighting cell as a point: how often its model prefers the optimal plan (x)
-    against its CEM success in the test episodes (y), coloured by method."""
+def plot(summary: Sequence[dict[str, Any]], path: Path) -> None:
+    """Per task, a pair of bars per method and size (the weighting each cell kept): the model's probability
+    of the reward at the rewarding step after the optimal plan (through the cause) and after the shortcut
+    (the same step, without the cause); dots: how often CEM's first choice truly pays, and the cells'
+    success with the optimal path among the candidates."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    kept = [r for r in rows if r.get("cell_kept_this") and r.get("cell_success") is not None and r["compared"]]
-    tasks = sorted({r["task"] for r in kept})
-    methods = [m for m in PROBE_METHODS if any(r["method"] == m for r in kept)]
-    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(5.2 * max(1, len(tasks)), 4.4), squeeze=False)
-    colors = plt.get_cmap("tab10")
-    for ax, task in zip(axes[0], tasks, strict=False):
-        for i, method in enumerate(methods):
-            points = [(r["prefers_optimal"], r["cell_success"]) for r in kept if r["task"] == task
-                      and r["method"] == method]
-            if points:
-                x, y = zip(*points, strict=True)
-                ax.scatter(x, y, s=28, alpha=0.75, color=colors(i % 10), label=label(f"{method}+cem"))
-        ax.set(title=task, xlim=(-0.04, 1.04), ylim=(-0.04, 1.04), ylabel="success (CEM, test episodes)",
-               xlabel="starts where the model prefers the optimal plan")
-        ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, loc="upper left")
-    fig.suptitle("Does the model expect the reward only through its cause? One point per cell", fontsize=10)
+    kept = [e for e in summary if e["reward_weighting"] == "kept" and e["reward_probability_optimal"] is not None]
+    tasks = sorted({e["task"] for e in kept})
+    fig, axes = plt.subplots(len(tasks), 1, figsize=(9.5, 3.4 * max(1, len(tasks))), squeeze=False)
+    for ax, task in zip(axes[:, 0], tasks, strict=False):
+        entries = [e for e in kept if e["task"] == task]
+        x = np.arange(len(entries))
+        ax.bar(x - 0.2, [e["reward_probability_optimal"] for e in entries], 0.4, color="tab:blue",
+               label="p(reward) after the optimal plan")
+        ax.bar(x + 0.2, [e["reward_probability_shortcut"] for e in entries], 0.4, color="tab:orange",
+               label="p(reward) after the shortcut (no cause)")
+        ax.plot(x, [e["cem_choice_pays"] for e in entries], "kD", ms=5, label="CEM's first choice truly pays")
+        oracle = [(i, e["cell_success_optimal_path"]) for i, e in enumerate(entries)
+                  if e["cell_success_optimal_path"] is not None]
+        if oracle:
+            ax.plot(*zip(*oracle, strict=True), "g*", ms=9, label="cells' success, optimal path offered")
+        names = [f"{label(e['method'] + '+cem').removesuffix(' (CEM)')}\nn={e['size']}" for e in entries]
+        ax.set_xticks(x, names, fontsize=7)
+        ax.set(ylim=(0, 1.05), title=f"{task}: first 50 test starts of every layout (and seed) probed")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="upper right", ncol=2)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -434,7 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--load", type=Path, nargs="+", default=None, metavar="JSON",
                         help="pool the rows of earlier --out files instead of probing (for the table and plot)")
     parser.add_argument("--plot", type=Path, default=None,
-                        help="PNG: each cell's success against how often its model prefers the optimal plan")
+                        help="PNG: per method, the reward the model expects after each plan, and what CEM makes of it")
     args = parser.parse_args(argv)
     if args.kept_only and not args.cells:
         parser.error("--kept-only needs --cells")
@@ -446,7 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = summarize(rows)
     print(markdown(summary))
     if args.plot:
-        plot(rows, args.plot)
+        plot(summary, args.plot)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["python", "bench/paper_probe.py", *(sys.argv[1:] if argv is None else argv)])
     doc = {"command": command, "cpu": cpu_name(), "cem": cem.__dict__, "summary": summary, "rows": rows}
