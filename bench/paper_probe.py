@@ -164,6 +164,46 @@ def _succeeds(policy: ScriptedPolicy, state: Any, actions: np.ndarray) -> bool:
     return False
 
 
+def real_histories(task: str, layout: int, plans: StartPlans) -> list[list[np.ndarray]]:
+    """Per start, the real observations ``(T + 1, dim)`` along the optimal plan and along the shortcut up to
+    (not including) their rewarding step: each plan executed in the simulator from the start cell."""
+    info = get_task(task)
+    env = info.make(layout)
+    out = []
+    try:
+        for i, state in enumerate(plans.states):
+            pair = []
+            for plan, step in ((plans.optimal[i], plans.optimal_reward_step[i]),
+                               (plans.shortcut[i], plans.shortcut_reward_step[i])):
+                obs, _ = env.reset(options={"start": state[0]})
+                seen = [obs]
+                for action in plan[:step]:
+                    obs, *_ = env.step(int(action))
+                    seen.append(obs)
+                pair.append(np.stack(seen))
+            out.append(pair)
+    finally:
+        env.close()
+    return out
+
+
+def real_reward_probabilities(model: Any, attribute: str, plans: StartPlans,
+                              histories: list[list[np.ndarray]]) -> np.ndarray:
+    """``(S, 2)``: the model's probability of the reward at each plan's last step, fed the *real* history
+    that led there (as in a test episode, where the planner's model sees what happened) -- not its own
+    imagined one."""
+    out = np.zeros((len(histories), 2))
+    for i, pair in enumerate(histories):
+        for j, (seen, plan, step) in enumerate(zip(pair, (plans.optimal[i], plans.shortcut[i]),
+                                                   (plans.optimal_reward_step[i], plans.shortcut_reward_step[i]),
+                                                   strict=True)):
+            state = model.reset({attribute: seen[0]})
+            for t in range(step):
+                state = model.advance(state, plan[t:t + 1], {attribute: seen[t + 1][None]})
+            out[i, j] = float(model.predict_step(state, plan[step:step + 1]).positive_probability()[0])
+    return out
+
+
 def imagine(model: Any, observations: dict[str, np.ndarray], sequences: np.ndarray, cem: CEMConfig
             ) -> tuple[np.ndarray, np.ndarray]:
     """Imagined returns ``(S, K)`` of ``sequences (S, K, H)``, each row from its own start observation, and
@@ -215,6 +255,15 @@ def compare(returns: np.ndarray, shortcut_pays: np.ndarray, reward_probability: 
         out.update({"reward_probability_optimal": float(p[:, 0].mean()),
                     "reward_probability_shortcut": float(p[:, 1].mean())})
     return out
+
+
+def real_summary(probability: np.ndarray, shortcut_pays: np.ndarray) -> dict[str, float]:
+    """Means of :func:`real_reward_probabilities` over the compared starts."""
+    p = probability[~shortcut_pays]
+    if not len(p):
+        return {}
+    return {"real_reward_probability_optimal": float(p[:, 0].mean()),
+            "real_reward_probability_shortcut": float(p[:, 1].mean())}
 
 
 def reward_probabilities(plans: StartPlans, positive: np.ndarray) -> np.ndarray:
@@ -294,7 +343,8 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             groups[(*key, "kept")].append(row)
     keys = ("prefers_optimal", "prefers_shortcut", "return_optimal", "return_shortcut", "optimal_beats_random",
             "reward_probability_optimal", "reward_probability_shortcut", "cem_takes_optimal",
-            "return_cem_choice", "cem_choice_pays", "cell_success", "cell_success_optimal_path")
+            "return_cem_choice", "cem_choice_pays", "real_reward_probability_optimal",
+            "real_reward_probability_shortcut", "cell_success", "cell_success_optimal_path")
     out = []
     for (task, size, method, q), members in groups.items():
         known = [m["same_model_as_cell"] for m in members if m.get("same_model_as_cell") is not None]
@@ -310,9 +360,10 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def markdown(summary: Sequence[dict[str, Any]]) -> str:
     lines = ["| task | n | method | q | cells | prefers optimal / shortcut | return: optimal / shortcut "
-             "| p(reward) at the rewarding step: optimal / shortcut | CEM takes the optimal path "
+             "| p(reward) at the rewarding step: optimal / shortcut | the same after the real history "
+             "| CEM takes the optimal path "
              "| CEM's choice: return / pays | cells' success: CEM / + optimal path | the cells' models |",
-             "|---" * 12 + "|"]
+             "|---" * 13 + "|"]
 
     def f(x: float | None) -> str:
         return "—" if x is None else f"{x:.2f}"
@@ -323,6 +374,7 @@ def markdown(summary: Sequence[dict[str, Any]]) -> str:
                      f"| {e['cells']} | {f(e['prefers_optimal'])} / {f(e['prefers_shortcut'])} "
                      f"| {f(e['return_optimal'])} / {f(e['return_shortcut'])} "
                      f"| {f(e['reward_probability_optimal'])} / {f(e['reward_probability_shortcut'])} "
+                     f"| {f(e['real_reward_probability_optimal'])} / {f(e['real_reward_probability_shortcut'])} "
                      f"| {f(e['cem_takes_optimal'])} "
                      f"| {f(e['return_cem_choice'])} / {f(e['cem_choice_pays'])} "
                      f"| {f(e['cell_success'])} / {f(e['cell_success_optimal_path'])} "
@@ -378,6 +430,7 @@ def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
                 random = rng.integers(0, plans.n_actions, size=(len(starts), args.samples, cem.horizon))
                 sequences = np.concatenate([plans.optimal[:, None], plans.shortcut[:, None], random],
                                            axis=1)  # (S, 2 + R, H)
+                histories = real_histories(task, layout, plans)
                 for size in args.sizes:
                     data = exploration_data(args.cache, task, layout, size, seeds_of(seed)["train"])
                     for method in args.methods:
@@ -402,6 +455,8 @@ def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
                                    "cem_takes_optimal": float((chosen == plans.optimal).all(axis=1).mean()),
                                    "return_cem_choice": float(chosen_returns.mean()),
                                    "cem_choice_pays": float(plans.truly_pays(task, layout, chosen).mean()),
+                                   **real_summary(real_reward_probabilities(model, get_task(task).attribute, plans,
+                                                                            histories), plans.shortcut_pays),
                                    "same_model_as_cell": same_as_cell(method, model, data, seed, q, outcome)}
                             if outcome is not None and (method == "proposed" or outcome["reward_weighting"] == q):
                                 # the planner the cells ran: CEM for every method (the proposed also has VI)

@@ -793,6 +793,19 @@ def test_the_probe_imagines_each_start_as_the_planner_does(tmp_path: Path) -> No
     np.testing.assert_array_equal(chosen, paper_probe.first_decision(model, "painting", 1, plans.observations, search))
     chosen_returns, _ = paper_probe.imagine(model, plans.observations, chosen[:, None], search)
     assert (chosen_returns[:, 0] >= batched[:, 0] - 1e-9).all()
+    # fed the real history instead of its own imagination, step by step by hand
+    histories = paper_probe.real_histories("painting", 1, plans)
+    real = paper_probe.real_reward_probabilities(model, "brush", plans, histories)
+    assert real.shape == (3, 2) and ((0 <= real) & (real <= 1)).all()
+    for i in range(3):
+        seen = histories[i][1]
+        assert len(seen) == plans.shortcut_reward_step[i] + 1
+        np.testing.assert_allclose(seen[0], plans.observations["brush"][i])
+        state = model.reset({"brush": seen[0]})
+        for t in range(len(seen) - 1):
+            state = model.advance(state, plans.shortcut[i][t:t + 1], {"brush": seen[t + 1][None]})
+        last = plans.shortcut[i][len(seen) - 1:len(seen)]
+        assert real[i, 1] == pytest.approx(float(model.predict_step(state, last).positive_probability()[0]))
     assert plans.truly_pays("painting", 1, plans.optimal).all()
     assert plans.truly_pays("painting", 1, plans.shortcut).tolist() == plans.shortcut_pays.tolist()
 
@@ -822,7 +835,8 @@ def test_the_probe_runs_and_attaches_the_cells_kept_weighting(tmp_path: Path) ->
     assert [r["same_model_as_cell"] for r in doc["rows"]] == [False, True]
     assert all(r["starts"] == 3 and 0 <= r["prefers_optimal"] + r["prefers_shortcut"] <= 1
                and 0 <= r["reward_probability_shortcut"] <= 1 for r in doc["rows"] if r["compared"])
-    assert all(0 <= r["cem_takes_optimal"] <= 1 and 0 <= r["cem_choice_pays"] <= 1 for r in doc["rows"])
+    assert all(0 <= r["cem_takes_optimal"] <= 1 and 0 <= r["cem_choice_pays"] <= 1
+               and 0 <= r["real_reward_probability_shortcut"] <= 1 for r in doc["rows"])
     kept = [e for e in doc["summary"] if e["reward_weighting"] == "kept"]
     assert len(kept) == 1 and kept[0]["cell_success"] == 0.25
     assert paper_probe.main(argv) == 0 and json.loads(out.read_text())["rows"] == doc["rows"]  # seeded
