@@ -492,15 +492,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_cache_argument(parser, REPO / "bench" / "results" / "paper-probe" / "data")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "paper-probe.json")
     parser.add_argument("--load", type=Path, nargs="+", default=None, metavar="JSON",
-                        help="pool the rows of earlier --out files instead of probing (for the table and plot)")
+                        help="pool the rows of earlier --out files instead of probing (for the table and plot); "
+                             "a row of the same cell and weighting in a later file replaces the earlier one")
     parser.add_argument("--plot", type=Path, default=None,
                         help="PNG: per method, the reward the model expects after each plan, and what CEM makes of it")
     args = parser.parse_args(argv)
     if args.kept_only and not args.cells:
         parser.error("--kept-only needs --cells")
     cem = setup_of(FULL).cem
-    if args.load:  # earlier outputs, pooled: nothing is trained
-        rows = [row for path in args.load for row in json.loads(path.read_text())["rows"]]
+    if args.load:  # earlier outputs, pooled (a later file's row replaces an earlier one's): nothing is trained
+        pooled = {}
+        for path in args.load:
+            for row in json.loads(path.read_text())["rows"]:
+                pooled[tuple(row[k] for k in ("task", "layout", "size", "seed", "method", "reward_weighting"))] = row
+        rows = list(pooled.values())
     else:
         rows = probe(args, cem)
     summary = summarize(rows)

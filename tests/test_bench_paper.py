@@ -840,14 +840,17 @@ def test_the_probe_runs_and_attaches_the_cells_kept_weighting(tmp_path: Path) ->
     kept = [e for e in doc["summary"] if e["reward_weighting"] == "kept"]
     assert len(kept) == 1 and kept[0]["cell_success"] == 0.25
     assert paper_probe.main(argv) == 0 and json.loads(out.read_text())["rows"] == doc["rows"]  # seeded
+    first = tmp_path / "first.json"
+    first.write_text(out.read_text())
     assert paper_probe.main([*argv, "--kept-only"]) == 0
     assert json.loads(out.read_text())["rows"] == doc["rows"][1:]  # the kept weighting alone, the same model
     with pytest.raises(SystemExit):
         paper_probe.main([a for a in argv if a != str(run) and a != "--cells"] + ["--kept-only"])
     # pooled from earlier outputs, nothing trained: the same rows, and a picture
     pooled, png = tmp_path / "pooled.json", tmp_path / "probe.png"
-    assert paper_probe.main(["--load", str(out), str(out), "--out", str(pooled), "--plot", str(png)]) == 0
-    assert json.loads(pooled.read_text())["rows"] == 2 * doc["rows"][1:] and png.stat().st_size > 0
+    assert paper_probe.main(["--load", str(first), str(out), "--out", str(pooled), "--plot", str(png)]) == 0
+    # the kept weighting's row of the later file replaces the earlier one; the other row stays
+    assert json.loads(pooled.read_text())["rows"] == doc["rows"] and png.stat().st_size > 0
 
 
 def test_the_probe_knows_the_proposed_cells_model_by_its_memory_units() -> None:
