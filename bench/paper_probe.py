@@ -55,9 +55,20 @@ if str(REPO) not in sys.path:
 from bench.paper import FULL, cpu_name, label, setup_of  # noqa: E402
 from bench.paper_delays import add_cache_argument, exploration_data  # noqa: E402
 from bench.paper_metrics import CellKey  # noqa: E402
-from bench.paper_runs import OptimalPathGuide, seeds_of, start_cells, validation_scores  # noqa: E402
-from model.baselines import BASELINES, BatchCEM, fit_horizon, make_config, train_baseline  # noqa: E402
+from bench.paper_runs import (  # noqa: E402
+    OptimalPathGuide,
+    Setup,
+    baseline_config,
+    discovery_config,
+    fit_config,
+    seeds_of,
+    start_cells,
+    validation_scores,
+)
+from model.baselines import BASELINES, BatchCEM, fit_horizon, train_baseline  # noqa: E402
 from model.data import Dataset  # noqa: E402
+from model.dbn import fit_dbn  # noqa: E402
+from model.discovery import discover  # noqa: E402
 from model.planning import CEMConfig, imagined_rollout  # noqa: E402
 from simulator.scripted import ScriptedPolicy, shortest_plan, successor  # noqa: E402
 from simulator.tasks import get_task  # noqa: E402
@@ -85,11 +96,12 @@ class StartPlans:
     n_actions: int
     states: list[Any]
     """The true ``(cell, hidden)`` at each start."""
+    oracle: ScriptedPolicy
+    """The layout's true geometry (its ``spec`` and ``shape``)."""
 
-    def truly_pays(self, task: str, layout: int, sequences: np.ndarray) -> np.ndarray:
+    def truly_pays(self, sequences: np.ndarray) -> np.ndarray:
         """``(S,)``: whether each start's sequence (``(S, H)``), executed open loop, succeeds in the true task."""
-        policy = ScriptedPolicy(task, layout)
-        return np.array([_succeeds(policy, state, seq) for state, seq in zip(self.states, sequences, strict=True)])
+        return np.array([_succeeds(self.oracle, state, seq) for state, seq in zip(self.states, sequences, strict=True)])
 
 
 def probe_plans(task: str, layout: int, starts: Sequence[tuple[int, int, int]], horizon: int) -> StartPlans:
@@ -118,7 +130,7 @@ def probe_plans(task: str, layout: int, starts: Sequence[tuple[int, int, int]], 
         env.close()
     reward_steps = np.array(steps, dtype=np.int64)  # (S, 2)
     return StartPlans({info.attribute: np.stack(observations)}, np.stack(optimal), np.stack(shortcut),
-                      np.array(pays, dtype=bool), reward_steps[:, 0], reward_steps[:, 1], n_actions, states)
+                      np.array(pays, dtype=bool), reward_steps[:, 0], reward_steps[:, 1], n_actions, states, policy)
 
 
 def shortcut_to_the_same_step(policy: ScriptedPolicy, start: Any, optimal: Sequence[int]) -> list[int]:
@@ -141,7 +153,7 @@ def shortcut_to_the_same_step(policy: ScriptedPolicy, start: Any, optimal: Seque
         nxt = []
         for cell in frontier:
             for action in range(6):
-                moved, blocker = policy.spec.transition(cell, action, policy.shape)
+                moved, blocker = spec.transition(cell, action, policy.shape)
                 if blocker is None and moved not in parent and moved not in avoid:
                     parent[moved] = (cell, action)
                     nxt.append(moved)
@@ -251,19 +263,18 @@ def compare(returns: np.ndarray, shortcut_pays: np.ndarray, reward_probability: 
         "shortcut_beats_random": float((short > best_random).mean()) if returns.shape[1] > 2 else None,
     })
     if reward_probability is not None:
-        p = reward_probability[~shortcut_pays]
-        out.update({"reward_probability_optimal": float(p[:, 0].mean()),
-                    "reward_probability_shortcut": float(p[:, 1].mean())})
+        out.update(probability_summary(reward_probability, shortcut_pays))
     return out
 
 
-def real_summary(probability: np.ndarray, shortcut_pays: np.ndarray) -> dict[str, float]:
-    """Means of :func:`real_reward_probabilities` over the compared starts."""
+def probability_summary(probability: np.ndarray, shortcut_pays: np.ndarray, prefix: str = "") -> dict[str, float]:
+    """Means over the compared starts of ``probability (S, 2)`` (the reward at the optimal plan's and the
+    shortcut's last step), as ``<prefix>reward_probability_optimal`` / ``_shortcut``."""
     p = probability[~shortcut_pays]
     if not len(p):
         return {}
-    return {"real_reward_probability_optimal": float(p[:, 0].mean()),
-            "real_reward_probability_shortcut": float(p[:, 1].mean())}
+    return {f"{prefix}reward_probability_optimal": float(p[:, 0].mean()),
+            f"{prefix}reward_probability_shortcut": float(p[:, 1].mean())}
 
 
 def reward_probabilities(plans: StartPlans, positive: np.ndarray) -> np.ndarray:
@@ -274,15 +285,13 @@ def reward_probabilities(plans: StartPlans, positive: np.ndarray) -> np.ndarray:
                     axis=1)
 
 
-def train(method: str, data: Dataset, q: float | None, max_epochs: int, seed: int,
-          discovery: dict[str, Any]) -> Any:
+def train(method: str, data: Dataset, q: float | None, setup: Setup, seed: int) -> Any:
     """The model ``bench/paper.py`` trains for this cell and weighting (the proposed method: ``q`` is None)."""
     if method == "proposed":
-        from model.dbn import FitConfig, fit_dbn  # Pyro only when asked for
-        from model.discovery import DiscoveryConfig, discover
-        graph = discover(data, DiscoveryConfig.from_json({**discovery, "seed": seed}))
-        return fit_dbn(data, graph, FitConfig.from_json({"max_epochs": max_epochs, "seed": seed}))
-    return train_baseline(method, data, make_config(method, max_epochs=max_epochs, reward_weighting=q), seed)
+        graph = discover(data, discovery_config(setup, seed))
+        return fit_dbn(data, graph, fit_config(setup, seed))
+    assert q is not None
+    return train_baseline(method, data, baseline_config(method, setup, q), seed)
 
 
 def cell_outcome(run_dirs: Sequence[Path], method: str, task: str, layout: int, size: int, seed: int
@@ -418,8 +427,9 @@ def plot(summary: Sequence[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
+def probe(args: argparse.Namespace, setup: Setup) -> list[dict[str, Any]]:
     """A row per (seed, task, layout, size, method, weighting) of the grid ``args`` names."""
+    cem = setup.cem
     rows = []
     for seed in args.seeds:
         for task in args.tasks:
@@ -431,6 +441,7 @@ def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
                 sequences = np.concatenate([plans.optimal[:, None], plans.shortcut[:, None], random],
                                            axis=1)  # (S, 2 + R, H)
                 histories = real_histories(task, layout, plans)
+                attribute = get_task(task).attribute
                 for size in args.sizes:
                     data = exploration_data(args.cache, task, layout, size, seeds_of(seed)["train"])
                     for method in args.methods:
@@ -444,7 +455,7 @@ def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
                         else:
                             weightings = [outcome["reward_weighting"]] if args.kept_only else args.weightings
                         for q in weightings:
-                            model = train(method, data, q, args.max_epochs, seed, args.discovery)
+                            model = train(method, data, q, setup, seed)
                             returns, positive = imagine(model, plans.observations, sequences, cem)
                             chosen = first_decision(model, task, layout, plans.observations, replace(cem, seed=seed))
                             chosen_returns, _ = imagine(model, plans.observations, chosen[:, None], cem)
@@ -454,9 +465,9 @@ def probe(args: argparse.Namespace, cem: CEMConfig) -> list[dict[str, Any]]:
                                    # over every start: CEM's own choice, handed the optimal path
                                    "cem_takes_optimal": float((chosen == plans.optimal).all(axis=1).mean()),
                                    "return_cem_choice": float(chosen_returns.mean()),
-                                   "cem_choice_pays": float(plans.truly_pays(task, layout, chosen).mean()),
-                                   **real_summary(real_reward_probabilities(model, get_task(task).attribute, plans,
-                                                                            histories), plans.shortcut_pays),
+                                   "cem_choice_pays": float(plans.truly_pays(chosen).mean()),
+                                   **probability_summary(real_reward_probabilities(model, attribute, plans, histories),
+                                                         plans.shortcut_pays, "real_"),
                                    "same_model_as_cell": same_as_cell(method, model, data, seed, q, outcome)}
                             if outcome is not None and (method == "proposed" or outcome["reward_weighting"] == q):
                                 # the planner the cells ran: CEM for every method (the proposed also has VI)
@@ -499,7 +510,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.kept_only and not args.cells:
         parser.error("--kept-only needs --cells")
-    cem = setup_of(FULL).cem
+    # the grid's budgets, planner and options, as bench/paper.py's runs of the probed cells had them
+    setup = replace(setup_of(FULL), max_epochs=args.max_epochs, discovery=args.discovery)
+    cem = setup.cem
     if args.load:  # earlier outputs, pooled (a later file's row replaces an earlier one's): nothing is trained
         pooled = {}
         for path in args.load:
@@ -507,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 pooled[tuple(row[k] for k in ("task", "layout", "size", "seed", "method", "reward_weighting"))] = row
         rows = list(pooled.values())
     else:
-        rows = probe(args, cem)
+        rows = probe(args, setup)
     summary = summarize(rows)
     print(markdown(summary))
     if args.plot:

@@ -33,7 +33,7 @@ from bench.paper_metrics import (
     reward_table,
     success_summary,
 )
-from model.baselines import BatchCEM, make_config, train_baseline
+from model.baselines import BatchCEM, TrainConfig, make_config, train_baseline
 from model.baselines.common import SequenceWorldModel
 from model.data import Dataset, load_dataset, save_dataset
 from model.dbn import FitConfig, fit_dbn, split_episodes
@@ -221,14 +221,24 @@ def cem_success(model: Any, task: str, layout: int, setup: Setup, seed: int, tes
 
 
 # -- the proposed method ---------------------------------------------------------------------------
+def discovery_config(setup: Setup, seed: int) -> DiscoveryConfig:
+    """The proposed method's discovery config in a cell of ``setup`` with ``seed``."""
+    return DiscoveryConfig.from_json({**setup.discovery, "seed": seed})
+
+
+def fit_config(setup: Setup, seed: int) -> FitConfig:
+    """The proposed method's DBN fit config in a cell of ``setup`` with ``seed``."""
+    return FitConfig.from_json({**setup.fit, "max_epochs": setup.max_epochs, "seed": seed})
+
+
 def run_proposed(task: str, layout: int, train: Dataset, held_out: Dataset, setup: Setup, seed: int) -> dict:
     """Discover, fit, plan by value iteration (and CEM), test; reward recall / precision on ``held_out``."""
     seconds: dict[str, float] = {}
     t = time.perf_counter()
-    graph = discover(train, DiscoveryConfig.from_json({**setup.discovery, "seed": seed}))
+    graph = discover(train, discovery_config(setup, seed))
     seconds["discover"] = time.perf_counter() - t
     t = time.perf_counter()
-    model = fit_dbn(train, graph, FitConfig.from_json({**setup.fit, "max_epochs": setup.max_epochs, "seed": seed}))
+    model = fit_dbn(train, graph, fit_config(setup, seed))
     seconds["fit"] = time.perf_counter() - t
     preds = model.predict(list(held_out.episodes()))
     probs = np.concatenate([p.reward_probs for p in preds])
@@ -268,6 +278,11 @@ def selection_scores(probs: np.ndarray, support: Sequence[float], rewards: np.nd
     }
 
 
+def baseline_config(name: str, setup: Setup, q: float) -> TrainConfig:
+    """Baseline ``name``'s training config in a cell of ``setup``, with reward weighting ``q``."""
+    return make_config(name, **{**setup.baseline, "max_epochs": setup.max_epochs, "reward_weighting": q})
+
+
 def validation_scores(model: SequenceWorldModel, train: Dataset, seed: int) -> dict[str, float | None]:
     """:func:`selection_scores` on the early-stopping episodes ``model`` was trained with (all of ``train``
     if there were none)."""
@@ -284,7 +299,7 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
     trials = []
     best: tuple[tuple[float, ...], SequenceWorldModel] | None = None
     for q in setup.weightings:
-        config = make_config(name, **{**setup.baseline, "max_epochs": setup.max_epochs, "reward_weighting": q})
+        config = baseline_config(name, setup, q)
         t = time.perf_counter()
         model = train_baseline(name, train, config, seed)
         seconds = time.perf_counter() - t

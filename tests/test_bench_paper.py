@@ -806,8 +806,8 @@ def test_the_probe_imagines_each_start_as_the_planner_does(tmp_path: Path) -> No
             state = model.advance(state, plans.shortcut[i][t:t + 1], {"brush": seen[t + 1][None]})
         last = plans.shortcut[i][len(seen) - 1:len(seen)]
         assert real[i, 1] == pytest.approx(float(model.predict_step(state, last).positive_probability()[0]))
-    assert plans.truly_pays("painting", 1, plans.optimal).all()
-    assert plans.truly_pays("painting", 1, plans.shortcut).tolist() == plans.shortcut_pays.tolist()
+    assert plans.truly_pays(plans.optimal).all()
+    assert plans.truly_pays(plans.shortcut).tolist() == plans.shortcut_pays.tolist()
 
 
 def test_the_probe_runs_and_attaches_the_cells_kept_weighting(tmp_path: Path) -> None:
