@@ -8,7 +8,10 @@ layouts last — the figure the aggregates' curves average, here shown before av
 one method from several directories are averaged together: give runs of one configuration.
 ``--seeds`` keeps only those seeds' cells; ``--cells`` also lists every baseline cell's chosen
 reward weighting, how many held-out steps it predicts reward 1 at, and how often its planner
-chose the handed-in optimal path.
+chose the handed-in optimal path. ``--trials`` lists, for the cells of ``--selection planning``
+runs, every candidate weighting's validation success and average precision, the weighting chosen,
+the one average precision alone would have chosen from the same trained candidates, and the CPU
+the cell ran on; then how many cells the two rules split on.
 """
 
 from __future__ import annotations
@@ -79,11 +82,54 @@ def cell_lines(cells: Iterable[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _first_best(scores: list[tuple[float, ...]]) -> int:
+    """Index of the best score tuple, the first on ties (``paper_runs.run_baseline``'s rule)."""
+    best = 0
+    for i, score in enumerate(scores):
+        if score > scores[best]:
+            best = i
+    return best
+
+
+def trial_lines(cells: Iterable[Mapping[str, Any]]) -> str:
+    """One Markdown row per planning-selected cell: each candidate's ``planning / average precision``
+    on its validation episodes, the chosen ``q``, the ``q`` average precision alone would pick, the CPU."""
+    header = ["| method | task | layout | n | seed | candidates: q planning / average precision | q chosen "
+              "| q by average precision | CPU |", "|---" * 9 + "|"]
+    rows: list[str] = []
+    split = never_planned = 0
+    for cell in sorted(cells, key=lambda c: (c["method"], c["task"], c["layout"], c["size"], c["seed"])):
+        details = cell.get("details")
+        trials = details.get("trials") if isinstance(details, Mapping) else None
+        if not trials or any("validation_planning" not in t for t in trials):
+            continue  # not a planning-selected baseline cell
+
+        def score(trial: Mapping[str, Any], keys: tuple[str, ...]) -> tuple[float, ...]:
+            return tuple(float("-inf") if trial.get(k) is None else float(trial[k]) for k in keys)
+
+        planned = _first_best([score(t, ("validation_planning", "validation_average_precision")) for t in trials])
+        by_precision = _first_best([score(t, ("validation_average_precision",)) for t in trials])
+        chosen = details["config"]["reward_weighting"]
+        q_precision = trials[by_precision]["reward_weighting"]
+        split += q_precision != chosen
+        never_planned += all(t["validation_planning"] == 0 for t in trials)
+        candidates = ", ".join(f"{t['reward_weighting']:g}: {t['validation_planning']:.2f} / "
+                               f"{_fmt(t.get('validation_average_precision'), '.3f')}" for t in trials)
+        assert trials[planned]["reward_weighting"] == chosen, f"cell {cell['method']} {cell['layout']} {cell['size']}"
+        rows.append(f"| {cell['method']} | {cell['task']} | {cell['layout']} | {cell['size']} | {cell['seed']} "
+                    f"| {candidates} | {chosen:g} | {q_precision:g} | {cell.get('cpu', '—')} |")
+    summary = (f"{len(rows)} planning-selected cells: average precision alone would have chosen another weighting "
+               f"in {split}; no candidate planned a validation episode in {never_planned} (average precision decided).")
+    return "\n".join(header + rows) + "\n\n" + summary + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("runs", nargs="+", type=Path, help="run directories of bench/paper.py")
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="only these seeds' cells")
     parser.add_argument("--cells", action="store_true", help="also list every baseline cell")
+    parser.add_argument("--trials", action="store_true",
+                        help="also list every planning-selected cell's candidates and both rules' choice")
     args = parser.parse_args(argv)
     cells = [json.loads(p.read_text()) for run in args.runs for p in sorted((run / "cells").glob("*.json"))]
     cells = [c for c in cells if args.seeds is None or int(c["seed"]) in args.seeds]
@@ -92,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     print(markdown(by_layout(cells)))
     if args.cells:
         print(cell_lines(cells))
+    if args.trials:
+        print(trial_lines(cells))
     return 0
 
 

@@ -525,6 +525,31 @@ def test_the_per_layout_table_averages_seeds_within_a_layout_only(tmp_path: Path
         paper_layouts.main([str(tmp_path / "empty")])
 
 
+def test_the_trials_table_says_where_planning_and_average_precision_part() -> None:
+    from bench import paper_layouts
+
+    def cell(layout: int, chosen: float, trials: list[tuple[float, float, float | None]]) -> dict[str, Any]:
+        return {**fake_result(300), "method": "gru", "task": "painting", "layout": layout, "size": 3, "seed": 0,
+                "cpu": "X", "details": {"config": {"reward_weighting": chosen}, "trials": [
+                    {"reward_weighting": q, "validation_planning": v, "validation_average_precision": ap}
+                    for q, v, ap in trials]}}
+
+    cells = [cell(0, 1.0, [(0.0, 0.0, 0.5), (0.5, 0.6, 1.0), (1.0, 0.9, 1.0)]),   # planning parts from AP (0.5)
+             cell(1, 0.5, [(0.0, 0.0, 0.1), (0.5, 0.0, 0.3), (1.0, 0.0, None)]),  # nothing planned: AP decides
+             cell(2, 0.0, [(0.0, 0.2, 0.1), (0.5, 0.2, 0.1), (1.0, 0.1, 0.1)]),   # ties: the first
+             {**fake_result(300), "method": "lstm", "task": "painting", "layout": 0, "size": 3, "seed": 0,
+              "details": {"config": {"reward_weighting": 1.0}, "trials": [{"reward_weighting": 1.0}]}}]  # AP-selected
+    lines = paper_layouts.trial_lines(cells).splitlines()
+    assert lines[2] == ("| gru | painting | 0 | 3 | 0 | 0: 0.00 / 0.500, 0.5: 0.60 / 1.000, 1: 0.90 / 1.000 "
+                        "| 1 | 0.5 | X |")
+    assert lines[3].endswith("| 0.5 | 0.5 | X |") and "1: 0.00 / —" in lines[3]
+    assert lines[4].endswith("| 0 | 0 | X |")
+    assert lines[-1] == ("3 planning-selected cells: average precision alone would have chosen another weighting "
+                         "in 1; no candidate planned a validation episode in 1 (average precision decided).")
+    with pytest.raises(AssertionError):  # a chosen weighting the recorded trials do not explain
+        paper_layouts.trial_lines([cell(0, 0.0, [(0.0, 0.0, 0.5), (0.5, 0.6, 1.0)])])
+
+
 def _tire_episode(cells: list[tuple[int, int, int]], rewarded: bool) -> Any:
     from model.data import Episode
 
