@@ -20,7 +20,7 @@ import argparse
 import json
 import sys
 from collections import defaultdict
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -82,13 +82,13 @@ def cell_lines(cells: Iterable[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _first_best(scores: list[tuple[float, ...]]) -> int:
-    """Index of the best score tuple, the first on ties (``paper_runs.run_baseline``'s rule)."""
-    best = 0
-    for i, score in enumerate(scores):
-        if score > scores[best]:
-            best = i
-    return best
+def kept_weighting(trials: Sequence[Mapping[str, Any]], selection: str) -> float:
+    """The weighting ``paper_runs.run_baseline`` keeps among a cell's recorded ``trials`` under ``selection``
+    (the first of the best, as ``max`` returns it)."""
+    from bench.paper_runs import selection_score  # torch and the models only when asked for
+
+    scores = [selection_score({k.removeprefix("validation_"): v for k, v in t.items()}, selection) for t in trials]
+    return float(trials[max(range(len(trials)), key=scores.__getitem__)]["reward_weighting"])
 
 
 def trial_lines(cells: Iterable[Mapping[str, Any]]) -> str:
@@ -103,19 +103,13 @@ def trial_lines(cells: Iterable[Mapping[str, Any]]) -> str:
         trials = details.get("trials") if isinstance(details, Mapping) else None
         if not trials or any("validation_planning" not in t for t in trials):
             continue  # not a planning-selected baseline cell
-
-        def score(trial: Mapping[str, Any], keys: tuple[str, ...]) -> tuple[float, ...]:
-            return tuple(float("-inf") if trial.get(k) is None else float(trial[k]) for k in keys)
-
-        planned = _first_best([score(t, ("validation_planning", "validation_average_precision")) for t in trials])
-        by_precision = _first_best([score(t, ("validation_average_precision",)) for t in trials])
         chosen = details["config"]["reward_weighting"]
-        q_precision = trials[by_precision]["reward_weighting"]
+        q_precision = kept_weighting(trials, "average_precision")
         split += q_precision != chosen
         never_planned += all(t["validation_planning"] == 0 for t in trials)
         candidates = ", ".join(f"{t['reward_weighting']:g}: {t['validation_planning']:.2f} / "
                                f"{_fmt(t.get('validation_average_precision'), '.3f')}" for t in trials)
-        assert trials[planned]["reward_weighting"] == chosen, f"cell {cell['method']} {cell['layout']} {cell['size']}"
+        assert kept_weighting(trials, "planning") == chosen, f"cell {cell['method']} {cell['layout']} {cell['size']}"
         rows.append(f"| {cell['method']} | {cell['task']} | {cell['layout']} | {cell['size']} | {cell['seed']} "
                     f"| {candidates} | {chosen:g} | {q_precision:g} | {cell.get('cpu', '—')} |")
     summary = (f"{len(rows)} planning-selected cells: average precision alone would have chosen another weighting "

@@ -283,6 +283,13 @@ def baseline_config(name: str, setup: Setup, q: float) -> TrainConfig:
     return make_config(name, **{**setup.baseline, "max_epochs": setup.max_epochs, "reward_weighting": q})
 
 
+def selection_score(scores: Mapping[str, float | None], selection: str) -> tuple[float, ...]:
+    """What ``selection`` ranks a candidate weighting by, from its validation ``scores`` (higher is better;
+    a score of None ranks last): ``planning`` is the validation success, ties broken by average precision."""
+    order = ("planning", "average_precision") if selection == "planning" else (selection,)
+    return tuple(-math.inf if scores[k] is None else float(scores[k]) for k in order)  # type: ignore[arg-type]
+
+
 def validation_scores(model: SequenceWorldModel, train: Dataset, seed: int) -> dict[str, float | None]:
     """:func:`selection_scores` on the early-stopping episodes ``model`` was trained with (all of ``train``
     if there were none)."""
@@ -310,8 +317,7 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
                                   seed, seeds_of(seed)["validation"], False)
             scores["planning"] = planned["rate"]
             trial["validation_planning_seconds"] = planned["seconds"]
-        order = ("planning", "average_precision") if setup.selection == "planning" else (setup.selection,)
-        score = tuple(-math.inf if scores[k] is None else float(scores[k]) for k in order)  # type: ignore[arg-type]
+        score = selection_score(scores, setup.selection)
         trials.append({**trial, **{f"validation_{k}": v for k, v in scores.items()},
                        "train_seconds": seconds, "epochs": model.report.epochs if model.report else None,
                        "best_epoch": model.report.best_epoch if model.report else None})
