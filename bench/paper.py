@@ -373,30 +373,42 @@ def _order(name: str) -> tuple[int, str]:
     return (METHODS.index(base) if base in METHODS else len(METHODS), name)
 
 
-def draw_curve(ax: Any, points: list[dict[str, Any]], *, color: Any, label: str, dashed: bool, bold: bool) -> None:
+def draw_curve(ax: Any, points: list[dict[str, Any]], *, color: Any, label: str, dashed: bool, bold: bool,
+               marker: str = "o") -> None:
     """One method's success rate against training steps (``points``: steps, mean, std), with a ± std band."""
     x = [q["steps"] for q in points]
     y = np.array([q["mean"] for q in points])
     s = np.array([q["std"] for q in points])
-    ax.plot(x, y, marker="o", ms=3, ls="--" if dashed else "-", color=color, label=label, lw=2.6 if bold else 1.4)
+    ax.plot(x, y, marker=marker, ms=3 if marker == "o" else 4, ls="--" if dashed else "-", color=color, label=label,
+            lw=2.6 if bold else 1.4)
     if any(s > 0):
         ax.fill_between(x, y - s, y + s, color=color, alpha=0.12)
 
 
-def finish_figure(fig: Any, ax: Any, title: str, path: Path, legend_size: float) -> None:
-    """Axes, legend beside the plot, and the PNG written to ``path`` (its folder made)."""
-    import matplotlib.pyplot as plt
-
+def dress_axes(ax: Any, title: str, legend_size: float) -> None:
+    """Title, labels, the success range and the legend beside the plot of one panel."""
     ax.set_title(title)
     ax.set_xlabel("time-steps of training data")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=legend_size, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+
+
+def save_figure(fig: Any, path: Path) -> None:
+    """The PNG written to ``path`` (its folder made) and the figure closed."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def finish_figure(fig: Any, ax: Any, title: str, path: Path, legend_size: float) -> None:
+    """A one-panel figure dressed and written to ``path``."""
+    dress_axes(ax, title, legend_size)
+    save_figure(fig, path)
 
 
 def plot(summary: dict[str, Any], path_for: Any) -> list[str]:

@@ -9,7 +9,8 @@ Each argument is an aggregate JSON, optionally ``=PREFIX`` to tell its curves fr
 of the same method and ``@METHOD,...`` to draw only those methods. Every curve of the task is
 drawn (dashed: the optimal path among the planner's candidates), labelled with its method, the
 prefix, and how many seeds and test episodes stand behind it: runs of other configurations are
-put side by side, not merged.
+put side by side, not merged. The proposed method's curves get the upper panel, the baselines'
+the lower, each with its own colours (the proposed curves repeated there in grey).
 """
 
 from __future__ import annotations
@@ -20,11 +21,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import _order, draw_curve, finish_figure, label  # noqa: E402
+from bench.paper import _order, draw_curve, dress_axes, label, save_figure  # noqa: E402
 
 
 def parse_spec(spec: str) -> tuple[Path, str, list[str]]:
@@ -54,22 +57,70 @@ def curves_of(runs: list[tuple[Any, ...]], task: str) -> list[dict[str, Any]]:
     return out
 
 
+def panels_of(curves: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The curves split into a panel of the proposed method's and one of the baselines' (grouped by method), in
+    that order; a kind without curves gets no panel. One palette for thirty-odd curves repeats its colours."""
+    proposed = [curve for curve in curves if curve["method"].startswith("proposed")]
+    baselines = [curve for curve in curves if not curve["method"].startswith("proposed")]
+    baselines.sort(key=lambda curve: _order(curve["method"]))  # stable: a method's runs together, in run order
+    return [(title, group) for title, group in (("the proposed method", proposed), ("baselines", baselines)) if group]
+
+
+MARKERS = ("o", "s", "^", "D", "v", "P")
+
+
+def styles_of(curves: list[dict[str, Any]]) -> dict[Any, tuple[Any, str]]:
+    """A ``(colour, marker)`` per run and method (its optimal-path curve shares it, dashed). Curves of several
+    methods: a tab10 hue per method, and its runs (other selection rules, epochs) told apart by shade and
+    marker. Curves of one method (the proposed panel): a colour per run, tab10 up to ten, tab20 up to
+    twenty; beyond that colours repeat."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+
+    keys = list(dict.fromkeys(curve["color_key"] for curve in curves))
+    methods = list(dict.fromkeys(method for _, method in keys))
+    if len(methods) == 1:
+        palette = plt.get_cmap("tab10" if len(keys) <= 10 else "tab20")
+        return {key: (palette(i % palette.N), "o") for i, key in enumerate(keys)}
+    hues = plt.get_cmap("tab10")
+    styles = {}
+    for key in keys:
+        run = [k for k in keys if k[1] == key[1]].index(key)  # 0 for the method's first run, 1 for its next...
+        hue = np.array(to_rgb(hues(methods.index(key[1]) % hues.N)))
+        # Shades alternate lighter and darker around the hue: 0, +45 % white, -35 % black, +65 % white, ...
+        shade = (0.0, 0.45, -0.35, 0.65, -0.55)[run % 5]
+        color = hue + (1.0 - hue) * shade if shade > 0 else hue * (1.0 + shade)
+        styles[key] = (tuple(float(c) for c in color), MARKERS[run % len(MARKERS)])
+    return styles
+
+
 def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(11, 5.5))
-    keys = list(dict.fromkeys(curve["color_key"] for curve in curves))
-    palette = plt.get_cmap("tab10" if len(keys) <= 10 else "tab20")  # more than ten runs x methods: tab20
-    colors = {key: palette(i % palette.N) for i, key in enumerate(keys)}
-    for curve in curves:
-        color = colors[curve["color_key"]]
-        draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"],
-                   bold=curve["method"].startswith("proposed"))
-    finish_figure(fig, ax, f"{task}: success vs training time-steps (mean of five layouts; band: ± std over seeds)",
-                  path, legend_size=7)
+    panels = panels_of(curves)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 4.8 * len(panels)), sharex=True, squeeze=False)
+    proposed = [curve for curve in curves if curve["method"].startswith("proposed") and not curve["oracle"]]
+    for ax, (kind, group) in zip(axes[:, 0], panels, strict=True):
+        title = kind
+        if kind == "baselines" and proposed:
+            # The proposed curves again, grey and behind, so each baseline is read against them.
+            for i, curve in enumerate(proposed):
+                xs = [point["steps"] for point in curve["points"]]
+                ax.plot(xs, [point["mean"] for point in curve["points"]], color="0.75", lw=1.0, zorder=1,
+                        label="proposed (VI), every run above" if i == 0 else None)
+            title = "baselines (grey: the proposed method's curves above)"
+        styles = styles_of(group)
+        for curve in group:
+            color, marker = styles[curve["color_key"]]
+            draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"],
+                       bold=curve["method"].startswith("proposed"), marker=marker)
+        dress_axes(ax, title, legend_size=7)
+        ax.label_outer()  # the time-steps axis is labelled once, under the lower panel
+    fig.suptitle(f"{task}: success vs training time-steps (mean of five layouts; band: ± std over seeds)")
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

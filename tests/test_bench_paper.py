@@ -462,6 +462,43 @@ def test_a_figure_puts_runs_of_other_configurations_side_by_side(tmp_path: Path)
         paper_figure.main([paths[0], "--task", "tire", "--out", str(out)])
 
 
+def test_a_figure_draws_the_proposed_method_and_the_baselines_in_panels_of_their_own_colours() -> None:
+    from bench import paper_figure
+
+    point = {"size": 3, "steps": 300.0, "mean": 0.5, "std": 0.0, "seeds": 1, "layouts": 5}
+
+    def run(*methods: str) -> dict:
+        return {"config": {"test_episodes": 50}, "curves": {"tire": {m: [point] for m in methods}}}
+
+    # 7 proposed runs and 14 of the GRU: 21 colour keys, one more than tab20 has.
+    runs = [(run("proposed"), f"guard {i}") for i in range(7)]
+    runs += [(run("gru+cem", "gru+cem_oracle"), f"run {i}") for i in range(14)]
+    curves = paper_figure.curves_of(runs, "tire")
+    panels = paper_figure.panels_of(curves)
+    assert [kind for kind, _ in panels] == ["the proposed method", "baselines"]
+    assert [len(group) for _, group in panels] == [7, 28]
+    many = paper_figure.curves_of([(run("proposed"), f"guard {i}") for i in range(21)], "tire")
+    assert len(set(paper_figure.styles_of(many).values())) == 20  # one method, 21 runs: tab20 repeats one colour
+    for _, group in panels:
+        styles = paper_figure.styles_of(group)
+        assert len(set(styles.values())) == len(styles) == len({c["color_key"] for c in group})
+    assert [kind for kind, _ in paper_figure.panels_of(curves[7:])] == ["baselines"]  # no empty panel
+
+    # Several methods: grouped by method, a hue per method, its runs told apart by shade and marker.
+    mixed = paper_figure.curves_of([(run("lstm+cem", "gru+cem"), ""), (run("gru+cem"), "q by planning"),
+                                    (run("lstm+cem"), "q by planning")], "tire")
+    ((_, group),) = paper_figure.panels_of(mixed)
+    assert [c["label"] for c in group] == ["LSTM (Oh et al.) (1 seed, 50 test ep.)",
+                                           "LSTM (Oh et al.), q by planning (1 seed, 50 test ep.)",
+                                           "GRU (Oh et al.) (1 seed, 50 test ep.)",
+                                           "GRU (Oh et al.), q by planning (1 seed, 50 test ep.)"]
+    styles = paper_figure.styles_of(group)
+    (lstm, lstm_planned, gru, gru_planned) = (styles[c["color_key"]] for c in group)
+    assert lstm[1] == gru[1] == "o" and lstm_planned[1] == gru_planned[1] == "s"
+    assert len({lstm[0], lstm_planned[0], gru[0], gru_planned[0]}) == 4
+    assert np.argmax(lstm[0]) == np.argmax(lstm_planned[0]) != np.argmax(gru[0])  # one hue per method
+
+
 def test_the_scoreboard_keeps_runs_apart_and_names_the_fewest_steps_to_95_percent(tmp_path: Path) -> None:
     from bench import paper_summary
 
