@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -57,11 +58,16 @@ def curves_of(runs: list[tuple[Any, ...]], task: str) -> list[dict[str, Any]]:
     return out
 
 
+def is_proposed(curve: dict[str, Any]) -> bool:
+    """A curve of the proposed method (VI or CEM), not of a baseline."""
+    return bool(curve["method"].startswith("proposed"))
+
+
 def panels_of(curves: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
     """The curves split into a panel of the proposed method's and one of the baselines' (grouped by method), in
     that order; a kind without curves gets no panel. One palette for thirty-odd curves repeats its colours."""
-    proposed = [curve for curve in curves if curve["method"].startswith("proposed")]
-    baselines = [curve for curve in curves if not curve["method"].startswith("proposed")]
+    proposed = [curve for curve in curves if is_proposed(curve)]
+    baselines = [curve for curve in curves if not is_proposed(curve)]
     baselines.sort(key=lambda curve: _order(curve["method"]))  # stable: a method's runs together, in run order
     return [(title, group) for title, group in (("the proposed method", proposed), ("baselines", baselines)) if group]
 
@@ -84,8 +90,10 @@ def styles_of(curves: list[dict[str, Any]]) -> dict[Any, tuple[Any, str]]:
         return {key: (palette(i % palette.N), "o") for i, key in enumerate(keys)}
     hues = plt.get_cmap("tab10")
     styles = {}
+    runs_of = Counter[str]()
     for key in keys:
-        run = [k for k in keys if k[1] == key[1]].index(key)  # 0 for the method's first run, 1 for its next...
+        run = runs_of[key[1]]  # 0 for the method's first run, 1 for its next...
+        runs_of[key[1]] += 1
         hue = np.array(to_rgb(hues(methods.index(key[1]) % hues.N)))
         # Shades alternate lighter and darker around the hue: 0, +45 % white, -35 % black, +65 % white, ...
         shade = (0.0, 0.45, -0.35, 0.65, -0.55)[run % 5]
@@ -102,7 +110,7 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
 
     panels = panels_of(curves)
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 4.8 * len(panels)), sharex=True, squeeze=False)
-    proposed = [curve for curve in curves if curve["method"].startswith("proposed") and not curve["oracle"]]
+    proposed = [curve for curve in curves if is_proposed(curve) and not curve["oracle"]]
     for ax, (kind, group) in zip(axes[:, 0], panels, strict=True):
         title = kind
         if kind == "baselines" and proposed:
@@ -116,7 +124,7 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
         for curve in group:
             color, marker = styles[curve["color_key"]]
             draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"],
-                       bold=curve["method"].startswith("proposed"), marker=marker)
+                       bold=is_proposed(curve), marker=marker)
         dress_axes(ax, title, legend_size=7)
         ax.label_outer()  # the time-steps axis is labelled once, under the lower panel
     fig.suptitle(f"{task}: success vs training time-steps (mean of five layouts; band: ± std over seeds)")
