@@ -368,6 +368,11 @@ def label(name: str) -> str:
     return LABELS.get(name, name)
 
 
+def is_proposed_method(name: str) -> bool:
+    """A method variant of the proposed method (VI or CEM, any option suffix), not of a baseline."""
+    return name.startswith("proposed")
+
+
 def _order(name: str) -> tuple[int, str]:
     base = name.split("+")[0]
     return (METHODS.index(base) if base in METHODS else len(METHODS), name)
@@ -430,7 +435,7 @@ def plot(summary: dict[str, Any], path_for: Any) -> list[str]:
             p = sorted(pts[name], key=lambda x: x["steps"])
             base = name.replace("+cem_oracle", "+cem")
             draw_curve(ax, p, color=colors[base], label=label(name), dashed=name.endswith("+cem_oracle"),
-                       bold=base.startswith("proposed"))
+                       bold=is_proposed_method(base))
         cfg = summary["config"]
         path = Path(path_for(task))
         finish_figure(fig, ax, f"{task}: success vs training time-steps ({len(cfg['layouts'])} layout(s), "

@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import _order, draw_curve, dress_axes, label, save_figure  # noqa: E402
+from bench.paper import _order, draw_curve, dress_axes, is_proposed_method, label, save_figure  # noqa: E402
 
 
 def parse_spec(spec: str) -> tuple[Path, str, list[str]]:
@@ -60,7 +60,7 @@ def curves_of(runs: list[tuple[Any, ...]], task: str) -> list[dict[str, Any]]:
 
 def is_proposed(curve: dict[str, Any]) -> bool:
     """A curve of the proposed method (VI or CEM), not of a baseline."""
-    return bool(curve["method"].startswith("proposed"))
+    return is_proposed_method(curve["method"])
 
 
 def panels_of(curves: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:

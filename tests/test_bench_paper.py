@@ -929,3 +929,13 @@ def test_the_probe_knows_the_proposed_cells_model_by_its_memory_units() -> None:
     assert paper_probe.same_as_cell("proposed", model, None, 0, None, moved) is False
     assert paper_probe.same_as_cell("proposed", model, None, 0, None, {"memory_units": []}) is False
     assert paper_probe.same_as_cell("proposed", model, None, 0, None, None) is None
+
+
+def test_the_proposed_method_is_told_from_the_baselines_by_one_rule_in_the_plot_and_the_figure() -> None:
+    from bench import paper, paper_figure
+
+    proposed = ["proposed", "proposed+cem", "proposed+cem_oracle"]
+    baselines = ["stacked_history+cem", "markov_mlp+cem_oracle", "gru+cem", "ppo_lstm", "a2c"]
+    assert [paper.is_proposed_method(name) for name in proposed + baselines] == [True] * 3 + [False] * 5
+    for name in proposed + baselines:
+        assert paper_figure.is_proposed({"method": name}) == paper.is_proposed_method(name)
