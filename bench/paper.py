@@ -406,7 +406,8 @@ def save_figure(fig: Any, path: Path) -> None:
 
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    # "tight" grows the canvas to the legends placed beside the axes, which tight_layout ignores.
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
