@@ -6,10 +6,13 @@ For every cell file the two directories share (same method, task, layout, size, 
 Markdown row: the CPU each ran on (``cpu`` in the cell; ``unrecorded`` for cells written before
 cells recorded it), the successes of every planner variant (``A → B`` of the test episodes), and
 the reward-1 recall and precision on the held-out episodes. Then a summary: how many cells agree in
-every variant to the episode, how many variants differ, and the mean absolute difference of the
-success rate. Use it to check that a re-run reproduces a run (same machine: it should, exactly), or
-how far two machines, or two configurations run on the same data, apart. ``--json`` writes the rows
-and the summary.
+every variant to the episode, how many variants differ, the mean absolute difference of the
+success rate, and how many cells have the same reward-1 recall and precision (the held-out episodes
+do not depend on the test-episode count, so a run re-tested on more episodes keeps them wherever it
+trained the same model). Use it to check that a re-run reproduces a run (same machine: it should,
+exactly), or how far two machines, or two configurations run on the same data, apart. Runs with
+different test-episode counts cannot agree to the episode; the summary says so and the rates are
+what to compare. ``--json`` writes the rows and the summary.
 """
 
 from __future__ import annotations
@@ -57,13 +60,17 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
             "success": {v: [ok_a.get(v), ok_b.get(v)] for v in variants},
             "same": all(ok_a.get(v) == ok_b.get(v) for v in variants),
             "reward_1": [_reward_one(left), _reward_one(right)],
+            "same_reward_1": _reward_one(left) == _reward_one(right),
         })
     differing = sum(pair[0] != pair[1] for row in rows for pair in row["success"].values())
-    deltas = [abs(p[0][0] / p[0][1] - p[1][0] / p[1][1]) for row in rows for p in row["success"].values()
-              if p[0] is not None and p[1] is not None]
+    tested_in_both = [p for row in rows for p in row["success"].values() if p[0] is not None and p[1] is not None]
+    deltas = [abs(p[0][0] / p[0][1] - p[1][0] / p[1][1]) for p in tested_in_both]
     summary = {"cells": len(rows), "same_cells": sum(row["same"] for row in rows),
                "variants": len(deltas), "differing_variants": differing,
-               "mean_abs_rate_difference": sum(deltas) / len(deltas) if deltas else None}
+               "mean_abs_rate_difference": sum(deltas) / len(deltas) if deltas else None,
+               # counts of test episodes differ: such a pair cannot agree to the episode
+               "unequal_episode_variants": sum(p[0][1] != p[1][1] for p in tested_in_both),
+               "same_reward_1_cells": sum(row["same_reward_1"] for row in rows)}
     return {"a": str(a), "b": str(b), "rows": rows, "summary": summary}
 
 
@@ -82,9 +89,15 @@ def markdown(result: Mapping[str, Any]) -> str:
         lines.append(f"| {row['cell']} | {cpu} | {success} | {r1} |")
     s = result["summary"]
     mean = "n/a" if s["mean_abs_rate_difference"] is None else f"{s['mean_abs_rate_difference']:.3f}"
-    lines += ["", f"{s['same_cells']} of {s['cells']} cells the same to the episode in every variant; "
-              f"{s['differing_variants']} of {s['variants']} variants differ; mean |difference| of the success "
-              f"rate {mean}."]
+    if s["variants"] and s["unequal_episode_variants"] == s["variants"]:
+        agreement = "the test-episode counts differ in every variant, so no cell can agree to the episode"
+    else:
+        agreement = (f"{s['same_cells']} of {s['cells']} cells the same to the episode in every variant; "
+                     f"{s['differing_variants']} of {s['variants']} variants differ")
+        if s["unequal_episode_variants"]:
+            agreement += f" ({s['unequal_episode_variants']} of them tested on a different number of episodes)"
+    lines += ["", f"{agreement}; mean |difference| of the success rate {mean}; "
+              f"{s['same_reward_1_cells']} of {s['cells']} cells with the same reward-1 recall and precision."]
     return "\n".join(lines) + "\n"
 
 

@@ -717,16 +717,42 @@ def test_two_runs_are_compared_cell_by_cell(tmp_path: Path, capsys) -> None:
     result = paper_compare.compare(tmp_path / "a", tmp_path / "b")
     assert [row["same"] for row in result["rows"]] == [True, False, True]
     assert result["summary"] == {"cells": 3, "same_cells": 2, "variants": 3, "differing_variants": 1,
-                                 "mean_abs_rate_difference": pytest.approx(0.1 / 3)}
+                                 "mean_abs_rate_difference": pytest.approx(0.1 / 3),
+                                 "unequal_episode_variants": 0, "same_reward_1_cells": 3}
     assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--json", str(tmp_path / "c.json")]) == 0
     out = capsys.readouterr().out
     assert "| markov_mlp__painting__l1__n300__s0 | unrecorded / AMD EPYC | cem 7/50 → 2/50 | 1.00/1.00 / 1.00/1.00 |" \
         in out
-    assert "2 of 3 cells the same to the episode in every variant; 1 of 3 variants differ" in out
+    assert "2 of 3 cells the same to the episode in every variant; 1 of 3 variants differ; mean |difference| " \
+        "of the success rate 0.033; 3 of 3 cells with the same reward-1 recall and precision." in out
     assert json.loads((tmp_path / "c.json").read_text())["summary"]["cells"] == 3
     assert paper_compare.compare(tmp_path / "a", tmp_path / "b", ["gru"])["rows"] == []
     with pytest.raises(SystemExit):
         paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--methods", "gru"])  # nothing shared
+
+
+def test_runs_tested_on_different_episode_counts_are_compared_by_rate(tmp_path: Path, capsys) -> None:
+    from bench import paper_compare
+
+    def cell(successes: int, episodes: int, recall: float) -> dict:
+        result = fake_result(300)
+        reward = {**result["reward"], "1.0": {**result["reward"]["1.0"], "recall": recall}}
+        return {**result, "reward": reward,
+                "success": {"cem": {"successes": successes, "episodes": episodes, "rate": successes / episodes}}}
+
+    a, b = CellStore(tmp_path / "a"), CellStore(tmp_path / "b")
+    for layout, (left, right, recall) in enumerate(((10, 40, 0.5), (0, 0, 0.25))):
+        a.write(CellKey("chiappa", "painting", layout, 300, 0), cell(left, 50, recall))
+        b.write(CellKey("chiappa", "painting", layout, 300, 0), cell(right, 200, recall if layout == 0 else 0.75))
+    result = paper_compare.compare(tmp_path / "a", tmp_path / "b")
+    # 10/50 and 40/200 are the same rate; 0/50 and 0/200 too, yet no pair is "the same to the episode"
+    assert result["summary"]["same_cells"] == 0 and result["summary"]["unequal_episode_variants"] == 2
+    assert result["summary"]["mean_abs_rate_difference"] == pytest.approx(0.0)
+    assert [row["same_reward_1"] for row in result["rows"]] == [True, False]
+    assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "the test-episode counts differ in every variant, so no cell can agree to the episode; mean " \
+        "|difference| of the success rate 0.000; 1 of 2 cells with the same reward-1 recall and precision." \
+        in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("algo", ["ppo_lstm", "a2c"])
