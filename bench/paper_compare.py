@@ -55,12 +55,13 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
             continue
         ok_a, ok_b = _successes(left), _successes(right)
         variants = sorted(set(ok_a) | set(ok_b))
+        reward_1 = [_reward_one(left), _reward_one(right)]
         rows.append({
             "cell": name.removesuffix(".json"), "cpu": [left.get("cpu", "unrecorded"), right.get("cpu", "unrecorded")],
             "success": {v: [ok_a.get(v), ok_b.get(v)] for v in variants},
             "same": all(ok_a.get(v) == ok_b.get(v) for v in variants),
-            "reward_1": [_reward_one(left), _reward_one(right)],
-            "same_reward_1": _reward_one(left) == _reward_one(right),
+            "reward_1": reward_1,
+            "same_reward_1": reward_1[0] == reward_1[1],
         })
     differing = sum(pair[0] != pair[1] for row in rows for pair in row["success"].values())
     tested_in_both = [p for row in rows for p in row["success"].values() if p[0] is not None and p[1] is not None]
