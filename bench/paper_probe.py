@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -520,6 +521,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 pooled[tuple(row[k] for k in ("task", "layout", "size", "seed", "method", "reward_weighting"))] = row
         rows = list(pooled.values())
     else:
+        # bench/paper.py trains every cell on one torch thread; on more, the sums run in another order and
+        # the model is a close one, not the cell's (checked: tire, GRU, 600 episodes, two threads)
+        torch.set_num_threads(1)
         rows = probe(args, setup)
     summary = summarize(rows)
     print(markdown(summary))

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import torch
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -916,7 +917,13 @@ def test_the_probe_runs_and_attaches_the_cells_kept_weighting(tmp_path: Path) ->
     argv = ["--tasks", "painting", "--layouts", "0", "--sizes", "4", "--methods", "markov_mlp",
             "--weightings", "0", "1", "--test-episodes", "3", "--samples", "4", "--max-epochs", "2",
             "--cache", str(tmp_path / "data"), "--cells", str(run), "--out", str(out)]
-    assert paper_probe.main(argv) == 0
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)  # a fresh process on a 2-core machine has two
+    try:
+        assert paper_probe.main(argv) == 0
+        assert torch.get_num_threads() == 1  # the cells' models were trained on one (bench/paper.py)
+    finally:
+        torch.set_num_threads(threads)
     doc = json.loads(out.read_text())
     assert doc["command"].startswith("python bench/paper_probe.py --tasks painting")
     assert [(r["reward_weighting"], r.get("cell_success")) for r in doc["rows"]] == [(0.0, None), (1.0, 0.25)]
