@@ -180,6 +180,18 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert Path(written[0]).read_bytes()[:4] == b"\x89PNG"
 
 
+def test_a_model_free_run_reports_no_reward_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(runs, "run_modelfree", lambda algo, task, layout, seed, checkpoints, setup: (
+        {n: fake_result(s) for n, s in checkpoints.items()}))
+    config = paper.PaperConfig(tasks=("painting",), layouts=(0,), sizes=(3,), seeds=(0,), test_episodes=2,
+                               held_out_episodes=2, methods=("a2c",))
+    assert paper.run_grid(config, tmp_path) == {"run": 1, "skipped": 0}
+    text = paper.markdown(paper.aggregate(config, tmp_path))
+    assert "None: the model-free methods of this run predict no rewards." in text
+    assert "| task, reward |" not in text and "| painting r=1 |" not in text
+    assert "| A2C | 1.00 (" in text
+
+
 @pytest.mark.parametrize(("selection", "chosen"), [("average_precision", 1.0), ("macro_f1", 0.0), ("planning", 0.0)])
 def test_a_baseline_weighting_is_chosen_by_the_selection_score(selection, chosen, monkeypatch) -> None:
     """Stand-in models on the early-stopping episodes (P rewarded steps, N others). q = 0 never puts
