@@ -311,20 +311,20 @@ def markdown(summary: dict[str, Any]) -> str:
     lines.append(f"### Reward recall / precision (held-out random episodes, training size {sizes_text} episodes)")
     lines.append("")
     methods = [m for m in cfg["methods"] if m not in MODEL_FREE]
-    if methods:
+    if not methods:  # a table with no method columns would be malformed Markdown
+        lines.append("None: the model-free methods of this run predict no rewards.")
+    else:
         lines.append("| task, reward | " + " | ".join(LABELS.get(m if m == "proposed" else f"{m}+cem", m).replace(
             " (VI)", "").replace(" (Oh et al.)", "") for m in methods) + " |")
         lines.append("|---" * (len(methods) + 1) + "|")
-    else:  # a table with no method columns would be malformed Markdown
-        lines.append("None: the model-free methods of this run predict no rewards.")
-    for task in cfg["tasks"] if methods else ():
-        table = summary["reward"].get(task, {})
-        for v in ("0.0", "1.0"):
-            row = [f"{task} r={v[0]}"]
-            for m in methods:
-                cell = table.get(m, {}).get(largest[task], {}).get(v)
-                row.append("—" if cell is None else f"{fmt_ratio(cell['recall'])} / {fmt_ratio(cell['precision'])}")
-            lines.append("| " + " | ".join(row) + " |")
+        for task in cfg["tasks"]:
+            table = summary["reward"].get(task, {})
+            for v in ("0.0", "1.0"):
+                row = [f"{task} r={v[0]}"]
+                for m in methods:
+                    cell = table.get(m, {}).get(largest[task], {}).get(v)
+                    row.append("—" if cell is None else f"{fmt_ratio(cell['recall'])} / {fmt_ratio(cell['precision'])}")
+                lines.append("| " + " | ".join(row) + " |")
     lines.append("")
     lines.append("### Success rate vs training data (mean over layouts; ± std over seeds)")
     for task in cfg["tasks"]:
