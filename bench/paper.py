@@ -246,8 +246,8 @@ def code_changed(porcelain: str) -> bool:
     return False
 
 
-def machine() -> dict[str, Any]:
-    cpu = cpu_name()
+def git_state() -> dict[str, Any]:
+    """``git_commit`` (HEAD) and ``git_dirty`` (whether the code differs from it: :func:`code_changed`)."""
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
                                 check=False).stdout.strip()
@@ -255,9 +255,20 @@ def machine() -> dict[str, Any]:
                                             text=True, check=False).stdout)
     except OSError:
         commit, dirty = "", False
-    return {"nproc": os.cpu_count(), "cpu": cpu, "platform": platform.platform(), "python": platform.python_version(),
-            "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "git_commit": commit,
-            "git_dirty": dirty}
+    return {"git_commit": commit, "git_dirty": dirty}
+
+
+def machine(git_at_start: dict[str, Any]) -> dict[str, Any]:
+    """Where the run ran. Its code is the tree's at the start (the worker processes import it then), so
+    ``git_commit`` and ``git_dirty`` are ``git_at_start``'s; ``git_at_end`` is added where the tree changed
+    during the run (a commit, or an edit left uncommitted), so that such a change is not taken for the run's."""
+    record = {"nproc": os.cpu_count(), "cpu": cpu_name(), "platform": platform.platform(),
+              "python": platform.python_version(), "torch": torch.__version__,
+              "torch_threads": torch.get_num_threads(), **git_at_start}
+    at_end = git_state()
+    if at_end != git_at_start:
+        record["git_at_end"] = at_end
+    return record
 
 
 def aggregate(config: PaperConfig, out: Path) -> dict[str, Any]:
@@ -562,14 +573,23 @@ def check_directory(config: PaperConfig, out: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    torch.set_num_threads(1)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as every cell trains (run_group); an in-process caller gets its own count back
+    try:
+        return benchmark(argv)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def benchmark(argv: Sequence[str] | None) -> int:
     config, out, plots, workers = parse(argv)
     check_directory(config, out)
+    git_at_start = git_state()
     started = time.perf_counter()
     log(f"paper benchmark -> {out}")
     counts = run_grid(config, out, workers)
     summary = aggregate(config, out)
-    summary["machine"] = machine()
+    summary["machine"] = machine(git_at_start)
     summary["run"] = {**counts, "workers": workers, "wall_seconds": time.perf_counter() - started,
                       "command": shlex.join(["python", "bench/paper.py", *(sys.argv[1:] if argv is None else argv)])}
     summary["plots"] = plot(summary, lambda task: plots / f"results_{out.name.replace('-', '_')}_{task}.png")

@@ -523,8 +523,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         # bench/paper.py trains every cell on one torch thread; on more, the sums run in another order and
         # the model is a close one, not the cell's (checked: tire, GRU, 600 episodes, two threads)
+        threads = torch.get_num_threads()
         torch.set_num_threads(1)
-        rows = probe(args, setup)
+        try:
+            rows = probe(args, setup)
+        finally:
+            torch.set_num_threads(threads)
     summary = summarize(rows)
     print(markdown(summary))
     if args.plot:

@@ -796,6 +796,29 @@ def test_an_earlier_runs_new_plot_does_not_mark_the_code_changed() -> None:
     assert paper.code_changed(" M docs/img/results_x_tire.png\n")  # a committed figure changed
 
 
+def test_the_benchmark_gives_an_in_process_caller_its_torch_threads_back() -> None:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with pytest.raises(SystemExit):  # --help exits once the grid would have run on one thread
+            paper.main(["--help"])
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_a_run_records_the_code_it_started_with_and_says_when_the_tree_changed_after() -> None:
+    now = paper.git_state()
+    assert len(now["git_commit"]) == 40 and isinstance(now["git_dirty"], bool)
+    unchanged = paper.machine(now)
+    assert unchanged["git_commit"] == now["git_commit"] and "git_at_end" not in unchanged
+    # A commit made while the run was going (here: a start at another commit) is kept apart from the run's.
+    started_elsewhere = {"git_commit": "0" * 40, "git_dirty": False}
+    changed = paper.machine(started_elsewhere)
+    assert changed["git_commit"] == "0" * 40 and changed["git_dirty"] is False
+    assert changed["git_at_end"] == now
+
+
 @pytest.mark.parametrize("task, layout", [("painting", 0), ("painting", 3), ("tire", 0), ("tire", 4)])
 def test_the_probe_plans_take_the_cause_or_skip_it(task: str, layout: int) -> None:
     """The optimal plan succeeds in the true task; the shortcut reaches the rewarding step without the cause."""
@@ -933,7 +956,7 @@ def test_the_probe_runs_and_attaches_the_cells_kept_weighting(tmp_path: Path) ->
     torch.set_num_threads(2)  # a fresh process on a 2-core machine has two
     try:
         assert paper_probe.main(argv) == 0
-        assert torch.get_num_threads() == 1  # the cells' models were trained on one (bench/paper.py)
+        assert torch.get_num_threads() == 2  # given back; the probe trained on one, as the cells (same model, below)
     finally:
         torch.set_num_threads(threads)
     doc = json.loads(out.read_text())
