@@ -31,7 +31,8 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -231,6 +232,17 @@ def cpu_name() -> str:
     except OSError:
         pass
     return ""
+
+
+@contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Torch on one thread inside the block, the caller's thread count back after it (also on an exception)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 OUTPUT_DIRS = ("docs/img/", "bench/results/")
@@ -573,12 +585,8 @@ def check_directory(config: PaperConfig, out: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as every cell trains (run_group); an in-process caller gets its own count back
-    try:
+    with one_torch_thread():  # as every cell trains (run_group)
         return benchmark(argv)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def benchmark(argv: Sequence[str] | None) -> int:

@@ -47,13 +47,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import FULL, cpu_name, label, setup_of  # noqa: E402
+from bench.paper import FULL, cpu_name, label, one_torch_thread, setup_of  # noqa: E402
 from bench.paper_delays import add_cache_argument, exploration_data  # noqa: E402
 from bench.paper_metrics import CellKey  # noqa: E402
 from bench.paper_runs import (  # noqa: E402
@@ -523,12 +522,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         # bench/paper.py trains every cell on one torch thread; on more, the sums run in another order and
         # the model is a close one, not the cell's (checked: tire, GRU, 600 episodes, two threads)
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
+        with one_torch_thread():
             rows = probe(args, setup)
-        finally:
-            torch.set_num_threads(threads)
     summary = summarize(rows)
     print(markdown(summary))
     if args.plot:
