@@ -345,7 +345,7 @@ def markdown(summary: dict[str, Any]) -> str:
             for v in ("0.0", "1.0"):
                 row = [f"{task} r={v[0]}"]
                 for m in methods:
-                    cell = table.get(m, {}).get(largest[task], {}).get(v)
+                    cell = _by_int_size(table.get(m, {})).get(largest[task], {}).get(v)
                     row.append("—" if cell is None else f"{fmt_ratio(cell['recall'])} / {fmt_ratio(cell['precision'])}")
                 lines.append("| " + " | ".join(row) + " |")
     lines.append("")
@@ -378,12 +378,17 @@ def markdown(summary: dict[str, Any]) -> str:
     lines.append("|---" * (len(cfg["sizes"]) + 2) + "|")
     for task in cfg["tasks"]:
         for m in cfg["methods"]:
-            times = summary["train_seconds"].get(task, {}).get(m, {})
+            times = _by_int_size(summary["train_seconds"].get(task, {}).get(m, {}))
             if not times:
                 continue
             cells = [f"{times[n]:.1f}" if n in times else "—" for n in cfg["sizes"]]
             lines.append(f"| {task} | {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _by_int_size(by_size: dict[Any, Any]) -> dict[int, Any]:
+    """``by_size`` keyed by int sizes: a summary read back from its JSON has them as strings."""
+    return {int(n): v for n, v in by_size.items()}
 
 
 def label(name: str) -> str:

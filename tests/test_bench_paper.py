@@ -175,6 +175,9 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert summary["first_95"]["painting"]["proposed"] is not None
     text = paper.markdown(summary)
     assert "| painting r=1 | 1.00 / 1.00 | 1.00 / 1.00 |" in text
+    assert "| painting | proposed | " in text
+    # The report of a summary read back from its JSON (sizes become string keys) is the same report.
+    assert paper.markdown(json.loads(json.dumps(summary))) == text
     assert f"Cells by CPU: {paper.cpu_name()} 11; unrecorded 1." in text
     written = paper.plot(summary, lambda task: tmp_path / f"{task}.png")
     assert Path(written[0]).read_bytes()[:4] == b"\x89PNG"
