@@ -9,10 +9,12 @@ the reward-1 recall and precision on the held-out episodes. Then a summary: how 
 every variant to the episode, how many variants differ, the mean absolute difference of the
 success rate, and how many cells have the same reward-1 recall and precision (the held-out episodes
 do not depend on the test-episode count, so a run re-tested on more episodes keeps them wherever it
-trained the same model). Use it to check that a re-run reproduces a run (same machine: it should,
-exactly), or how far two machines, or two configurations run on the same data, apart. Runs with
-different test-episode counts cannot agree to the episode; the summary says so and the rates are
-what to compare. ``--json`` writes the rows and the summary.
+trained the same model) — of them, how many predict reward 1 nowhere (precision undefined: there
+the match says nothing), and how many of the cells whose two runs recorded the same CPU match. Use
+it to check that a re-run reproduces a run (same machine: it should, exactly), or how far two
+machines, or two configurations run on the same data, apart. Runs with different test-episode
+counts cannot agree to the episode; the summary says so and the rates are what to compare.
+``--json`` writes the rows and the summary.
 """
 
 from __future__ import annotations
@@ -63,6 +65,12 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
             "reward_1": reward_1,
             "same_reward_1": reward_1[0] == reward_1[1],
         })
+
+    def blind(row: Mapping[str, Any]) -> bool:
+        """The model predicts reward 1 at no held-out step (or there is none): recall and precision say nothing."""
+        return any(value is None for value in row["reward_1"][1])
+
+    same_cpu = [row for row in rows if row["cpu"][0] == row["cpu"][1] != "unrecorded"]
     differing = sum(pair[0] != pair[1] for row in rows for pair in row["success"].values())
     tested_in_both = [p for row in rows for p in row["success"].values() if p[0] is not None and p[1] is not None]
     deltas = [abs(p[0][0] / p[0][1] - p[1][0] / p[1][1]) for p in tested_in_both]
@@ -71,7 +79,10 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
                "mean_abs_rate_difference": sum(deltas) / len(deltas) if deltas else None,
                # counts of test episodes differ: such a pair cannot agree to the episode
                "unequal_episode_variants": sum(p[0][1] != p[1][1] for p in tested_in_both),
-               "same_reward_1_cells": sum(row["same_reward_1"] for row in rows)}
+               "same_reward_1_cells": sum(row["same_reward_1"] for row in rows),
+               "same_reward_1_blind_cells": sum(row["same_reward_1"] and blind(row) for row in rows),
+               "same_cpu_cells": len(same_cpu),
+               "same_cpu_same_reward_1_cells": sum(row["same_reward_1"] for row in same_cpu)}
     return {"a": str(a), "b": str(b), "rows": rows, "summary": summary}
 
 
@@ -97,8 +108,14 @@ def markdown(result: Mapping[str, Any]) -> str:
                      f"{s['differing_variants']} of {s['variants']} variants differ")
         if s["unequal_episode_variants"]:
             agreement += f" ({s['unequal_episode_variants']} of them tested on a different number of episodes)"
-    lines += ["", f"{agreement}; mean |difference| of the success rate {mean}; "
-              f"{s['same_reward_1_cells']} of {s['cells']} cells with the same reward-1 recall and precision."]
+    reward_1 = f"{s['same_reward_1_cells']} of {s['cells']} cells with the same reward-1 recall and precision"
+    if s["same_reward_1_blind_cells"]:
+        reward_1 += (f" ({s['same_reward_1_blind_cells']} of them predict reward 1 nowhere: "
+                     "there the match says nothing)")
+    if s["same_cpu_cells"]:
+        reward_1 += (f"; of the {s['same_cpu_cells']} cells that ran on the same recorded CPU in both, "
+                     f"{s['same_cpu_same_reward_1_cells']}")
+    lines += ["", f"{agreement}; mean |difference| of the success rate {mean}; {reward_1}."]
     return "\n".join(lines) + "\n"
 
 

@@ -734,7 +734,9 @@ def test_two_runs_are_compared_cell_by_cell(tmp_path: Path, capsys) -> None:
     assert [row["same"] for row in result["rows"]] == [True, False, True]
     assert result["summary"] == {"cells": 3, "same_cells": 2, "variants": 3, "differing_variants": 1,
                                  "mean_abs_rate_difference": pytest.approx(0.1 / 3),
-                                 "unequal_episode_variants": 0, "same_reward_1_cells": 3}
+                                 "unequal_episode_variants": 0, "same_reward_1_cells": 3,
+                                 "same_reward_1_blind_cells": 0, "same_cpu_cells": 0,
+                                 "same_cpu_same_reward_1_cells": 0}
     assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--json", str(tmp_path / "c.json")]) == 0
     out = capsys.readouterr().out
     assert "| markov_mlp__painting__l1__n300__s0 | unrecorded / AMD EPYC | cem 7/50 → 2/50 | 1.00/1.00 / 1.00/1.00 |" \
@@ -768,6 +770,32 @@ def test_runs_tested_on_different_episode_counts_are_compared_by_rate(tmp_path: 
     assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
     assert "the test-episode counts differ in every variant, so no cell can agree to the episode; mean " \
         "|difference| of the success rate 0.000; 1 of 2 cells with the same reward-1 recall and precision." \
+        in capsys.readouterr().out
+
+
+def test_the_reward_1_match_counts_blind_models_and_same_cpu_cells_apart(tmp_path: Path, capsys) -> None:
+    from bench import paper_compare
+
+    def cell(recall: float, precision: float | None, cpu: str | None) -> dict:
+        result = fake_result(300)
+        reward = {**result["reward"], "1.0": {**result["reward"]["1.0"], "recall": recall, "precision": precision}}
+        out = {**result, "reward": reward, "success": {"cem": {"successes": 0, "episodes": 50, "rate": 0.0}}}
+        return {**out, "cpu": cpu} if cpu else out
+
+    # (A, B) per layout: same model on one CPU; a model predicting reward 1 nowhere on both (A's CPU
+    # unrecorded); another model on the same CPU; the same numbers, A's CPU unrecorded
+    pairs = [((0.5, 0.25, "AMD EPYC"), (0.5, 0.25, "AMD EPYC")), ((0.0, None, None), (0.0, None, "AMD EPYC")),
+             ((0.5, 0.25, "AMD EPYC"), (0.75, 0.5, "AMD EPYC")), ((1.0, 0.1, None), (1.0, 0.1, "AMD EPYC"))]
+    a, b = CellStore(tmp_path / "a"), CellStore(tmp_path / "b")
+    for layout, (left, right) in enumerate(pairs):
+        a.write(CellKey("chiappa", "painting", layout, 300, 0), cell(*left))
+        b.write(CellKey("chiappa", "painting", layout, 300, 0), cell(*right))
+    summary = paper_compare.compare(tmp_path / "a", tmp_path / "b")["summary"]
+    assert (summary["same_reward_1_cells"], summary["same_reward_1_blind_cells"]) == (3, 1)
+    assert (summary["same_cpu_cells"], summary["same_cpu_same_reward_1_cells"]) == (2, 1)
+    assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "3 of 4 cells with the same reward-1 recall and precision (1 of them predict reward 1 nowhere: there " \
+        "the match says nothing); of the 2 cells that ran on the same recorded CPU in both, 1." \
         in capsys.readouterr().out
 
 
