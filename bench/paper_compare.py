@@ -47,6 +47,11 @@ def _reward_one(cell: Mapping[str, Any]) -> tuple[float | None, float | None]:
     return table.get("recall"), table.get("precision")
 
 
+def _blind(recall_precision: Sequence[float | None]) -> bool:
+    """The model predicts reward 1 at no held-out step (or there is none): recall and precision say nothing."""
+    return any(value is None for value in recall_precision)
+
+
 def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str, Any]:
     """Rows for the cells ``a`` and ``b`` share, and their summary."""
     names = sorted({p.name for p in (a / "cells").glob("*.json")} & {p.name for p in (b / "cells").glob("*.json")})
@@ -66,10 +71,6 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
             "same_reward_1": reward_1[0] == reward_1[1],
         })
 
-    def blind(row: Mapping[str, Any]) -> bool:
-        """The model predicts reward 1 at no held-out step (or there is none): recall and precision say nothing."""
-        return any(value is None for value in row["reward_1"][1])
-
     same_cpu = [row for row in rows if row["cpu"][0] == row["cpu"][1] != "unrecorded"]
     differing = sum(pair[0] != pair[1] for row in rows for pair in row["success"].values())
     tested_in_both = [p for row in rows for p in row["success"].values() if p[0] is not None and p[1] is not None]
@@ -80,7 +81,7 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
                # counts of test episodes differ: such a pair cannot agree to the episode
                "unequal_episode_variants": sum(p[0][1] != p[1][1] for p in tested_in_both),
                "same_reward_1_cells": sum(row["same_reward_1"] for row in rows),
-               "same_reward_1_blind_cells": sum(row["same_reward_1"] and blind(row) for row in rows),
+               "same_reward_1_blind_cells": sum(row["same_reward_1"] and _blind(row["reward_1"][1]) for row in rows),
                "same_cpu_cells": len(same_cpu),
                "same_cpu_same_reward_1_cells": sum(row["same_reward_1"] for row in same_cpu)}
     return {"a": str(a), "b": str(b), "rows": rows, "summary": summary}
