@@ -11,6 +11,10 @@ drawn (dashed: the optimal path among the planner's candidates), labelled with i
 prefix, and how many seeds and test episodes stand behind it: runs of other configurations are
 put side by side, not merged. The proposed method's curves get the upper panel, the baselines'
 the lower, each with its own colours (the proposed curves repeated there in grey).
+
+``--by-method PNG`` also writes a second picture from the same runs with a panel per baseline method
+(its runs in colours of their own, the proposed curves in grey): easier to read than one panel of
+every baseline's forty-odd curves.
 """
 
 from __future__ import annotations
@@ -72,6 +76,16 @@ def panels_of(curves: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, An
     return [(title, group) for title, group in (("the proposed method", proposed), ("baselines", baselines)) if group]
 
 
+def method_panels(curves: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The baselines' curves split into a panel per method (titled with its name), in the methods' order;
+    each panel keeps its curves in run order. The proposed method's curves get no panel of their own."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for curve in curves:
+        if not is_proposed(curve):
+            groups.setdefault(curve["method"], []).append(curve)
+    return [(label(method), groups[method]) for method in sorted(groups, key=_order)]
+
+
 MARKERS = ("o", "s", "^", "D", "v", "P")
 
 
@@ -131,11 +145,54 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
     save_figure(fig, path)
 
 
+def draw_by_method(curves: list[dict[str, Any]], task: str, path: Path, columns: int = 2) -> None:
+    """A panel per baseline method, ``columns`` wide, each with the proposed curves in grey behind its own
+    and its legend beneath it (a row is as tall as its longest legend needs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = method_panels(curves)
+    if not panels:
+        raise ValueError(f"no baseline has curves for task {task!r}")
+    proposed = [curve for curve in curves if is_proposed(curve) and not curve["oracle"]]
+    rows = -(-len(panels) // columns)
+    entries = [len(group) + bool(proposed) for _, group in panels]
+    heights = [3.0 + 0.115 * max(entries[r * columns:(r + 1) * columns]) for r in range(rows)]
+    fig, axes = plt.subplots(rows, columns, figsize=(7 * columns, sum(heights)), sharex=True, sharey=True,
+                             squeeze=False, gridspec_kw={"height_ratios": heights})
+    for ax, (title, group) in zip(axes.flat, panels, strict=False):  # the last row may have empty places
+        for i, curve in enumerate(proposed):
+            ax.plot([p["steps"] for p in curve["points"]], [p["mean"] for p in curve["points"]], color="0.75",
+                    lw=1.0, zorder=1, label="proposed (VI), every run" if i == 0 else None)
+        styles = styles_of(group)
+        for curve in group:
+            color, marker = styles[curve["color_key"]]
+            draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"], bold=False,
+                       marker=marker)
+        ax.set_title(title)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.set_ylabel("success rate")
+        ax.set_xlabel("time-steps of training data")
+        ax.xaxis.set_tick_params(labelbottom=True)  # sharex hides them on all but the last row
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.16), frameon=False)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    # y above 1: tight_layout leaves the suptitle out, and the panels' titles would run into it.
+    fig.suptitle(f"{task}: success vs training time-steps, a panel per baseline "
+                 "(mean of five layouts; band: ± std over seeds; dashed: + optimal path)", y=1.01)
+    save_figure(fig, path)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("runs", nargs="+", help="aggregate JSON of a run, optionally =PREFIX, optionally @METHOD,...")
     parser.add_argument("--task", required=True)
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    parser.add_argument("--by-method", type=Path, metavar="PNG",
+                        help="also write a picture with a panel per baseline method here")
     args = parser.parse_args(argv)
     runs = []
     for spec in args.runs:
@@ -146,6 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"no run has curves for task {args.task!r}")
     draw(curves, args.task, args.out)
     print(f"wrote {args.out} ({len(curves)} curves)")
+    if args.by_method is not None:
+        if not method_panels(curves):
+            parser.error(f"--by-method: no baseline has curves for task {args.task!r}")
+        draw_by_method(curves, args.task, args.by_method)
+        print(f"wrote {args.by_method} ({len(method_panels(curves))} panels)")
     return 0
 
 

@@ -476,6 +476,11 @@ def test_a_figure_puts_runs_of_other_configurations_side_by_side(tmp_path: Path)
     assert [c["method"] for c in paper_figure.curves_of([(second, "", ["gru"])], "painting")] == ["gru+cem"] * 2
     with pytest.raises(SystemExit):
         paper_figure.main([paths[0], "--task", "tire", "--out", str(out)])
+    by_method = tmp_path / "img" / "by_method.png"
+    assert paper_figure.main([paths[1], "--task", "painting", "--out", str(out), "--by-method", str(by_method)]) == 0
+    assert by_method.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):  # only the proposed method: no baseline panel to draw
+        paper_figure.main([paths[0], "--task", "painting", "--out", str(out), "--by-method", str(by_method)])
 
 
 def test_a_figure_draws_the_proposed_method_and_the_baselines_in_panels_of_their_own_colours() -> None:
@@ -513,6 +518,29 @@ def test_a_figure_draws_the_proposed_method_and_the_baselines_in_panels_of_their
     assert lstm[1] == gru[1] == "o" and lstm_planned[1] == gru_planned[1] == "s"
     assert len({lstm[0], lstm_planned[0], gru[0], gru_planned[0]}) == 4
     assert np.argmax(lstm[0]) == np.argmax(lstm_planned[0]) != np.argmax(gru[0])  # one hue per method
+
+
+def test_a_figure_by_method_gives_each_baseline_a_panel_of_its_runs() -> None:
+    from bench import paper_figure
+
+    point = {"size": 3, "steps": 300.0, "mean": 0.5, "std": 0.0, "seeds": 1, "layouts": 5}
+
+    def run(*methods: str) -> dict:
+        return {"config": {"test_episodes": 50}, "curves": {"tire": {m: [point] for m in methods}}}
+
+    curves = paper_figure.curves_of([(run("proposed", "gru+cem", "gru+cem_oracle"), ""),
+                                     (run("lstm+cem", "gru+cem"), "q by planning")], "tire")
+    panels = paper_figure.method_panels(curves)
+    assert [title for title, _ in panels] == ["LSTM (Oh et al.)", "GRU (Oh et al.)"]  # the methods' order
+    (_, lstm), (_, gru) = panels
+    assert [c["label"] for c in lstm] == ["LSTM (Oh et al.), q by planning (1 seed, 50 test ep.)"]
+    assert [(c["label"], c["oracle"]) for c in gru] == [
+        ("GRU (Oh et al.) (1 seed, 50 test ep.)", False),
+        ("GRU (Oh et al.) + optimal path (1 seed, 50 test ep.)", True),
+        ("GRU (Oh et al.), q by planning (1 seed, 50 test ep.)", False)]
+    styles = paper_figure.styles_of(gru)  # one method: a colour per run, its optimal path sharing it
+    assert len(set(styles.values())) == 2
+    assert paper_figure.method_panels([c for c in curves if c["method"] == "proposed"]) == []
 
 
 def test_the_scoreboard_keeps_runs_apart_and_names_the_fewest_steps_to_95_percent(tmp_path: Path) -> None:
