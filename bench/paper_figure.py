@@ -201,11 +201,11 @@ def main(argv: list[str] | None = None) -> int:
     curves = curves_of(runs, args.task)
     if not curves:
         parser.error(f"no run has curves for task {args.task!r}")
+    if args.by_method is not None and not method_panels(curves):  # checked before either picture is written
+        parser.error(f"--by-method: no baseline has curves for task {args.task!r}")
     draw(curves, args.task, args.out)
     print(f"wrote {args.out} ({len(curves)} curves)")
     if args.by_method is not None:
-        if not method_panels(curves):
-            parser.error(f"--by-method: no baseline has curves for task {args.task!r}")
         draw_by_method(curves, args.task, args.by_method)
         print(f"wrote {args.by_method} ({len(method_panels(curves))} panels)")
     return 0

@@ -479,8 +479,10 @@ def test_a_figure_puts_runs_of_other_configurations_side_by_side(tmp_path: Path)
     by_method = tmp_path / "img" / "by_method.png"
     assert paper_figure.main([paths[1], "--task", "painting", "--out", str(out), "--by-method", str(by_method)]) == 0
     assert by_method.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    with pytest.raises(SystemExit):  # only the proposed method: no baseline panel to draw
-        paper_figure.main([paths[0], "--task", "painting", "--out", str(out), "--by-method", str(by_method)])
+    with pytest.raises(SystemExit):  # only the proposed method: no baseline panel to draw, and nothing written
+        paper_figure.main([paths[0], "--task", "painting", "--out", str(tmp_path / "not.png"),
+                           "--by-method", str(tmp_path / "not_by_method.png")])
+    assert not (tmp_path / "not.png").exists() and not (tmp_path / "not_by_method.png").exists()
 
 
 def test_a_figure_draws_the_proposed_method_and_the_baselines_in_panels_of_their_own_colours() -> None:
