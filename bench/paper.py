@@ -421,14 +421,15 @@ def draw_curve(ax: Any, points: list[dict[str, Any]], *, color: Any, label: str,
         ax.fill_between(x, y - s, y + s, color=color, alpha=0.12)
 
 
-def dress_axes(ax: Any, title: str, legend_size: float) -> None:
-    """Title, labels, the success range and the legend beside the plot of one panel."""
+def dress_axes(ax: Any, title: str, legend_size: float, legend_below: bool = False) -> None:
+    """Title, labels, the success range and the legend beside the plot of one panel (or beneath it)."""
     ax.set_title(title)
     ax.set_xlabel("time-steps of training data")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=legend_size, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    anchor = (0.0, -0.16) if legend_below else (1.01, 1.0)
+    ax.legend(fontsize=legend_size, loc="upper left", bbox_to_anchor=anchor, frameon=False)
 
 
 def save_figure(fig: Any, path: Path) -> None:

@@ -116,6 +116,14 @@ def styles_of(curves: list[dict[str, Any]]) -> dict[Any, tuple[Any, str]]:
     return styles
 
 
+def draw_proposed_behind(ax: Any, proposed: list[dict[str, Any]], legend: str) -> None:
+    """The proposed method's curves in grey behind a panel's own, one legend entry for all of them."""
+    for i, curve in enumerate(proposed):
+        xs = [point["steps"] for point in curve["points"]]
+        ax.plot(xs, [point["mean"] for point in curve["points"]], color="0.75", lw=1.0, zorder=1,
+                label=legend if i == 0 else None)
+
+
 def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
     import matplotlib
 
@@ -129,10 +137,7 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
         title = kind
         if kind == "baselines" and proposed:
             # The proposed curves again, grey and behind, so each baseline is read against them.
-            for i, curve in enumerate(proposed):
-                xs = [point["steps"] for point in curve["points"]]
-                ax.plot(xs, [point["mean"] for point in curve["points"]], color="0.75", lw=1.0, zorder=1,
-                        label="proposed (VI), every run above" if i == 0 else None)
+            draw_proposed_behind(ax, proposed, "proposed (VI), every run above")
             title = "baselines (grey: the proposed method's curves above)"
         styles = styles_of(group)
         for curve in group:
@@ -145,9 +150,9 @@ def draw(curves: list[dict[str, Any]], task: str, path: Path) -> None:
     save_figure(fig, path)
 
 
-def draw_by_method(curves: list[dict[str, Any]], task: str, path: Path, columns: int = 2) -> None:
+def draw_by_method(curves: list[dict[str, Any]], task: str, path: Path, columns: int = 2) -> int:
     """A panel per baseline method, ``columns`` wide, each with the proposed curves in grey behind its own
-    and its legend beneath it (a row is as tall as its longest legend needs)."""
+    and its legend beneath it (a row is as tall as its longest legend needs); returns the panel count."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -163,27 +168,21 @@ def draw_by_method(curves: list[dict[str, Any]], task: str, path: Path, columns:
     fig, axes = plt.subplots(rows, columns, figsize=(7 * columns, sum(heights)), sharex=True, sharey=True,
                              squeeze=False, gridspec_kw={"height_ratios": heights})
     for ax, (title, group) in zip(axes.flat, panels, strict=False):  # the last row may have empty places
-        for i, curve in enumerate(proposed):
-            ax.plot([p["steps"] for p in curve["points"]], [p["mean"] for p in curve["points"]], color="0.75",
-                    lw=1.0, zorder=1, label="proposed (VI), every run" if i == 0 else None)
+        draw_proposed_behind(ax, proposed, "proposed (VI), every run")
         styles = styles_of(group)
         for curve in group:
             color, marker = styles[curve["color_key"]]
             draw_curve(ax, curve["points"], color=color, label=curve["label"], dashed=curve["oracle"], bold=False,
                        marker=marker)
-        ax.set_title(title)
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-        ax.set_ylabel("success rate")
-        ax.set_xlabel("time-steps of training data")
+        dress_axes(ax, title, legend_size=7, legend_below=True)
         ax.xaxis.set_tick_params(labelbottom=True)  # sharex hides them on all but the last row
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.16), frameon=False)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     # y above 1: tight_layout leaves the suptitle out, and the panels' titles would run into it.
     fig.suptitle(f"{task}: success vs training time-steps, a panel per baseline "
                  "(mean of five layouts; band: ± std over seeds; dashed: + optimal path)", y=1.01)
     save_figure(fig, path)
+    return len(panels)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -206,8 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     draw(curves, args.task, args.out)
     print(f"wrote {args.out} ({len(curves)} curves)")
     if args.by_method is not None:
-        draw_by_method(curves, args.task, args.by_method)
-        print(f"wrote {args.by_method} ({len(method_panels(curves))} panels)")
+        panels = draw_by_method(curves, args.task, args.by_method)
+        print(f"wrote {args.by_method} ({panels} panels)")
     return 0
 
 
