@@ -168,7 +168,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
     torch.set_num_threads(1)
     store = CellStore(out)
     setup = setup_of(config)
-    cpu = cpu_name()
+    cpu, cpu_identity = cpu_name(), cpu_id()
     streams = seeds_of(seed)
     keys = [CellKey(m, task, layout, n, seed) for m in config.methods for n in config.sizes]
     missing = store.missing(keys)
@@ -189,7 +189,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
             else:
                 result = run_baseline(method, task, layout, train, held_out, setup, seed)
             result["cell_seconds"] = time.perf_counter() - started
-            result["cpu"] = cpu
+            result["cpu"], result["cpu_id"] = cpu, cpu_identity
             store.write(key, result)
             counts["run"] += 1
             log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
@@ -203,7 +203,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
         started = time.perf_counter()
         for size, result in run_modelfree(method, task, layout, seed, todo, setup).items():
             result["cell_seconds"] = time.perf_counter() - started
-            result["cpu"] = cpu
+            result["cpu"], result["cpu_id"] = cpu, cpu_identity
             store.write(CellKey(method, task, layout, size, seed), result)
             counts["run"] += 1
             log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
@@ -222,16 +222,38 @@ def summary_line(result: dict[str, Any]) -> str:
 
 
 # -- aggregation, tables and plots -----------------------------------------------------------------
-def cpu_name() -> str:
+def _cpuinfo() -> str:
+    try:
+        return Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return ""
+
+
+def cpu_name(cpuinfo: str | None = None) -> str:
     """The CPU's model name (``""`` where /proc/cpuinfo is unreadable). Cells record it: float kernels differ
     between CPU families, so a baseline's gradient-trained model, and a marginal cell, can differ across them."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
+    for line in (_cpuinfo() if cpuinfo is None else cpuinfo).splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
     return ""
+
+
+def cpu_id(cpuinfo: str | None = None) -> str:
+    """The first CPU's family, model and stepping (``"family 26 model 2 stepping 1"``; ``""`` where not given).
+    Cells record it beside :func:`cpu_name`, which can hide a generation: two machines here both named
+    "AMD EPYC" gave other models for the same seed and data."""
+    fields: dict[str, str] = {}
+    for line in (_cpuinfo() if cpuinfo is None else cpuinfo).splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if not key:  # a blank line ends the first processor's block
+            break
+        if key in ("cpu family", "model", "stepping"):
+            fields[key] = value.strip()
+    if not fields:
+        return ""
+    return " ".join(f"{key.removeprefix('cpu ')} {fields[key]}" for key in ("cpu family", "model", "stepping")
+                    if key in fields)
 
 
 @contextmanager
@@ -274,7 +296,7 @@ def machine(git_at_start: dict[str, Any]) -> dict[str, Any]:
     """Where the run ran. Its code is the tree's at the start (the worker processes import it then), so
     ``git_commit`` and ``git_dirty`` are ``git_at_start``'s; ``git_at_end`` is added where the tree changed
     during the run (a commit, or an edit left uncommitted), so that such a change is not taken for the run's."""
-    record = {"nproc": os.cpu_count(), "cpu": cpu_name(), "platform": platform.platform(),
+    record = {"nproc": os.cpu_count(), "cpu": cpu_name(), "cpu_id": cpu_id(), "platform": platform.platform(),
               "python": platform.python_version(), "torch": torch.__version__,
               "torch_threads": torch.get_num_threads(), **git_at_start}
     at_end = git_state()

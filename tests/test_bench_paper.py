@@ -167,7 +167,7 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert sorted(calls) == [("a2c", 0, (3,), 0), ("lstm", 1, 5, 0)]
     # Every cell names the CPU it ran on; one written before cells did counts as unrecorded.
     legacy = store.read(CellKey("proposed", "painting", 0, 3, 0))
-    assert legacy.pop("cpu") == paper.cpu_name()
+    assert legacy.pop("cpu") == paper.cpu_name() and legacy.pop("cpu_id") == paper.cpu_id()
     store.write(CellKey("proposed", "painting", 0, 3, 0), legacy)
     summary = paper.aggregate(config, tmp_path)
     assert summary["cells"] == {"expected": 12, "found": 12}
@@ -747,6 +747,54 @@ def test_discovery_power_runs_on_a_tiny_dataset(tmp_path: Path) -> None:
         ("holdout", 2, 1), ("holdout", 4, 1), ("prequential", 2, 1), ("prequential", 4, 1)]
 
 
+CPUINFO = """processor\t: 0
+vendor_id\t: AuthenticAMD
+cpu family\t: 26
+model\t\t: 2
+model name\t: AMD EPYC
+stepping\t: 1
+
+processor\t: 1
+vendor_id\t: AuthenticAMD
+cpu family\t: 25
+model\t\t: 17
+model name\t: AMD EPYC 9004
+stepping\t: 0
+"""
+
+
+def test_the_cpu_is_named_and_identified_from_the_first_processor() -> None:
+    assert paper.cpu_name(CPUINFO) == "AMD EPYC"
+    assert paper.cpu_id(CPUINFO) == "family 26 model 2 stepping 1"
+    assert paper.cpu_id("processor\t: 0\nmodel\t\t: 85\n") == "model 85"  # the fields it lacks are left out
+    assert paper.cpu_name("") == "" and paper.cpu_id("") == ""
+    assert paper.cpu_id() == paper.cpu_id(Path("/proc/cpuinfo").read_text())
+
+
+def test_cells_of_one_cpu_name_but_another_family_are_not_the_same_cpu(tmp_path: Path, capsys) -> None:
+    from bench import paper_compare
+
+    def cell(cpu_id: str | None) -> dict:
+        result = {**fake_result(300), "cpu": "AMD EPYC",
+                  "success": {"cem": {"successes": 3, "episodes": 50, "rate": 0.06}}}
+        return {**result, "cpu_id": cpu_id} if cpu_id else result
+
+    a, b = CellStore(tmp_path / "a"), CellStore(tmp_path / "b")
+    ids = [("family 26 model 2 stepping 1", "family 26 model 2 stepping 1"),
+           ("family 25 model 17 stepping 0", "family 26 model 2 stepping 1"), (None, "family 26 model 2 stepping 1"),
+           (None, None)]
+    for layout, (left, right) in enumerate(ids):
+        a.write(CellKey("chiappa", "painting", layout, 300, 0), cell(left))
+        b.write(CellKey("chiappa", "painting", layout, 300, 0), cell(right))
+    result = paper_compare.compare(tmp_path / "a", tmp_path / "b")
+    assert result["summary"]["same_cpu_cells"] == 2  # the same id, and two cells that both name only "AMD EPYC"
+    assert result["rows"][1]["cpu"] == ["AMD EPYC (family 25 model 17 stepping 0)",
+                                        "AMD EPYC (family 26 model 2 stepping 1)"]
+    assert paper_compare.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "| chiappa__painting__l2__n300__s0 | AMD EPYC / AMD EPYC (family 26 model 2 stepping 1) |" \
+        in capsys.readouterr().out
+
+
 def test_two_runs_are_compared_cell_by_cell(tmp_path: Path, capsys) -> None:
     from bench import paper_compare
 
@@ -873,6 +921,7 @@ def test_a_run_records_the_code_it_started_with_and_says_when_the_tree_changed_a
     assert len(now["git_commit"]) == 40 and isinstance(now["git_dirty"], bool)
     unchanged = paper.machine(now)
     assert unchanged["git_commit"] == now["git_commit"] and "git_at_end" not in unchanged
+    assert unchanged["cpu"] == paper.cpu_name() and unchanged["cpu_id"] == paper.cpu_id()
     # A commit made while the run was going (here: a start at another commit) is kept apart from the run's.
     started_elsewhere = {"git_commit": "0" * 40, "git_dirty": False}
     changed = paper.machine(started_elsewhere)
