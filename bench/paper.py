@@ -238,6 +238,10 @@ def cpu_name(cpuinfo: str | None = None) -> str:
     return ""
 
 
+CPU_ID_FIELDS = {"cpu family": "family", "model": "model", "stepping": "stepping"}
+"""The /proc/cpuinfo fields :func:`cpu_id` joins, in order, and their labels there."""
+
+
 def cpu_id(cpuinfo: str | None = None) -> str:
     """The first CPU's family, model and stepping (``"family 26 model 2 stepping 1"``; ``""`` where not given).
     Cells record it beside :func:`cpu_name`, which can hide a generation: two machines here both named
@@ -248,12 +252,8 @@ def cpu_id(cpuinfo: str | None = None) -> str:
         key = key.strip()
         if not key:  # a blank line ends the first processor's block
             break
-        if key in ("cpu family", "model", "stepping"):
-            fields[key] = value.strip()
-    if not fields:
-        return ""
-    return " ".join(f"{key.removeprefix('cpu ')} {fields[key]}" for key in ("cpu family", "model", "stepping")
-                    if key in fields)
+        fields[key] = value.strip()
+    return " ".join(f"{label} {fields[key]}" for key, label in CPU_ID_FIELDS.items() if key in fields)
 
 
 @contextmanager
