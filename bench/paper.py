@@ -48,6 +48,7 @@ from bench.paper_metrics import (  # noqa: E402
     SELECTIONS,
     CellKey,
     CellStore,
+    cell_cpu,
     curves,
     first_reaching,
     fmt_ratio,
@@ -330,7 +331,7 @@ def aggregate(config: PaperConfig, out: Path) -> dict[str, Any]:
         "first_95": reach,
         "max_steps": max_steps,
         "train_seconds": train_mean,
-        "cell_cpus": dict(sorted(Counter(cell.get("cpu", "unrecorded") for cell in cells).items())),
+        "cell_cpus": dict(sorted(Counter(cell_cpu(cell) for cell in cells).items())),
     }
 
 

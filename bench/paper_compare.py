@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper_metrics import fmt_ratio  # noqa: E402
+from bench.paper_metrics import cell_cpu, fmt_ratio  # noqa: E402
 
 
 def _successes(cell: Mapping[str, Any]) -> dict[str, tuple[int, int]]:
@@ -64,7 +64,7 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
         variants = sorted(set(ok_a) | set(ok_b))
         reward_1 = [_reward_one(left), _reward_one(right)]
         rows.append({
-            "cell": name.removesuffix(".json"), "cpu": [_cpu(left), _cpu(right)],
+            "cell": name.removesuffix(".json"), "cpu": [cell_cpu(left), cell_cpu(right)],
             "success": {v: [ok_a.get(v), ok_b.get(v)] for v in variants},
             "same": all(ok_a.get(v) == ok_b.get(v) for v in variants),
             "reward_1": reward_1,
@@ -85,13 +85,6 @@ def compare(a: Path, b: Path, methods: Sequence[str] | None = None) -> dict[str,
                "same_cpu_cells": len(same_cpu),
                "same_cpu_same_reward_1_cells": sum(row["same_reward_1"] for row in same_cpu)}
     return {"a": str(a), "b": str(b), "rows": rows, "summary": summary}
-
-
-def _cpu(cell: Mapping[str, Any]) -> str:
-    """The CPU a cell ran on: its name, with family, model and stepping where the cell records them (a name
-    alone can cover several generations; a cell with them and one without do not count as one CPU)."""
-    name = cell.get("cpu", "unrecorded")
-    return f"{name} ({cell['cpu_id']})" if cell.get("cpu_id") else name
 
 
 def _pair(pair: Sequence[Any]) -> str:

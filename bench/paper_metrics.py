@@ -154,6 +154,13 @@ def _json_default(value: Any) -> Any:
 
 
 # -- aggregation -----------------------------------------------------------------------------------
+def cell_cpu(cell: Mapping[str, Any]) -> str:
+    """The CPU a cell ran on: its name, with family, model and stepping where the cell records them (a name
+    alone can cover several generations; a cell with them and one without do not count as one CPU)."""
+    name = cell.get("cpu", "unrecorded")
+    return f"{name} ({cell['cpu_id']})" if cell.get("cpu_id") else name
+
+
 def success_rates(cell: Mapping[str, Any]) -> list[tuple[str, float]]:
     """``(variant, rate)`` of every planner a cell has a success rate for (``method`` or ``method+planner``)."""
     return [(cell["method"] if variant == "default" else f"{cell['method']}+{variant}", float(summary["rate"]))

@@ -23,6 +23,7 @@ from bench.paper_metrics import (  # noqa: E402
     CellKey,
     CellStore,
     average_precision,
+    cell_cpu,
     curves,
     first_reaching,
     macro_f1,
@@ -171,14 +172,15 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     store.write(CellKey("proposed", "painting", 0, 3, 0), legacy)
     summary = paper.aggregate(config, tmp_path)
     assert summary["cells"] == {"expected": 12, "found": 12}
-    assert summary["cell_cpus"] == {paper.cpu_name(): 11, "unrecorded": 1}
+    this_cpu = cell_cpu({"cpu": paper.cpu_name(), "cpu_id": paper.cpu_id()})
+    assert summary["cell_cpus"] == {this_cpu: 11, "unrecorded": 1}
     assert summary["first_95"]["painting"]["proposed"] is not None
     text = paper.markdown(summary)
     assert "| painting r=1 | 1.00 / 1.00 | 1.00 / 1.00 |" in text
     assert "| painting | proposed | " in text
     # The report of a summary read back from its JSON (sizes become string keys) is the same report.
     assert paper.markdown(json.loads(json.dumps(summary))) == text
-    assert f"Cells by CPU: {paper.cpu_name()} 11; unrecorded 1." in text
+    assert f"Cells by CPU: {this_cpu} 11; unrecorded 1." in text
     written = paper.plot(summary, lambda task: tmp_path / f"{task}.png")
     assert Path(written[0]).read_bytes()[:4] == b"\x89PNG"
 
@@ -279,11 +281,14 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     base = dataclasses.replace(paper.FULL, tasks=("painting",), layouts=(0,), sizes=(3,), test_episodes=2)
     first = dataclasses.replace(base, seeds=(0,), methods=("proposed", "gru"))
     second = dataclasses.replace(base, seeds=(1,), methods=("gru",))
-    for name, config, rates in (("a", first, {"proposed": 1.0, "gru": 0.5}), ("b", second, {"gru": 0.25})):
+    # Two machines of one CPU name but other families (as two "AMD EPYC" sessions were): counted apart.
+    for name, config, rates, cpu_id in (("a", first, {"proposed": 1.0, "gru": 0.5}, "family 25 model 17 stepping 0"),
+                                        ("b", second, {"gru": 0.25}, "family 26 model 2 stepping 1")):
         paper.check_directory(config, tmp_path / name)
         for method, rate in rates.items():
             CellStore(tmp_path / name).write(CellKey(method, "painting", 0, 3, config.seeds[0]),
-                                             {**fake_result(300), "success": {"cem": {"rate": rate}}})
+                                             {**fake_result(300), "success": {"cem": {"rate": rate}},
+                                              "cpu": "AMD EPYC", "cpu_id": cpu_id})
         (tmp_path / f"{name}.json").write_text(json.dumps({"machine": {"cpu": f"cpu of {name}"}, "run": {}}))
     out = tmp_path / "merged"
     paper_merge.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out), "--methods", "gru",
@@ -293,7 +298,8 @@ def test_runs_of_other_seeds_and_methods_merge_into_one_grid(tmp_path: Path) -> 
     assert list(summary["curves"]["painting"]) == ["gru+cem"]
     (point,) = summary["curves"]["painting"]["gru+cem"]
     assert (point["mean"], point["seeds"]) == (pytest.approx(0.375), 2)
-    assert summary["cell_cpus"] == {"unrecorded": 2}
+    assert summary["cell_cpus"] == {"AMD EPYC (family 25 model 17 stepping 0)": 1,
+                                    "AMD EPYC (family 26 model 2 stepping 1)": 1}
     assert summary["machines"] == [{"cpu": "cpu of a"}, {"cpu": "cpu of b"}]
     # A merge merges again: its runs and machines are those it lists.
     paper_merge.main([str(out), str(tmp_path / "a"), "--out", str(tmp_path / "again"),
