@@ -976,6 +976,25 @@ def test_the_probe_plans_take_the_cause_or_skip_it(task: str, layout: int) -> No
         paper_probe.probe_plans(task, layout, starts, 1)
 
 
+def test_the_probe_reads_what_a_cell_kept_from_the_first_run_holding_it(tmp_path: Path) -> None:
+    from bench import paper_probe
+
+    key = CellKey("gru", "tire", 2, 150, 1)
+    trials = [{"reward_weighting": q, "validation_planning": 0.1 * i} for i, q in enumerate((0.0, 0.5))]
+    for run, cpu_id in (("first", "family 26 model 2 stepping 1"), ("second", None)):
+        cell = {**fake_result(300), "cpu": "AMD EPYC", "success": {"cem": {"rate": 0.5}, "cem_oracle": None},
+                "details": {"config": {"reward_weighting": 0.5}, "trials": trials}}
+        CellStore(tmp_path / run).write(key, {**cell, "cpu_id": cpu_id} if cpu_id else cell)
+    runs_in_order = [tmp_path / "missing", tmp_path / "first", tmp_path / "second"]
+    outcome = paper_probe.cell_outcome(runs_in_order, "gru", "tire", 2, 150, 1)
+    assert outcome is not None
+    assert (outcome["run"], outcome["reward_weighting"], outcome["success"]) == ("first", 0.5, {"cem": 0.5})
+    assert outcome["trials"][0.5]["validation_planning"] == pytest.approx(0.1)
+    assert outcome["cpu"] == "AMD EPYC (family 26 model 2 stepping 1)"  # named as paper_compare names it
+    assert paper_probe.cell_outcome(runs_in_order[2:], "gru", "tire", 2, 150, 1)["cpu"] == "AMD EPYC"
+    assert paper_probe.cell_outcome(runs_in_order, "gru", "tire", 2, 150, 2) is None
+
+
 def test_the_probe_compares_plans_by_hand() -> None:
     from bench import paper_probe
 
