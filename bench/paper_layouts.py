@@ -31,7 +31,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench.paper import _order, label  # noqa: E402
-from bench.paper_metrics import success_rates  # noqa: E402
+from bench.paper_metrics import cell_cpu, success_rates  # noqa: E402
 
 
 def by_layout(cells: Iterable[Mapping[str, Any]]) -> dict[str, dict[tuple[str, int], dict[int, float]]]:
@@ -111,7 +111,7 @@ def trial_lines(cells: Iterable[Mapping[str, Any]]) -> str:
                                f"{_fmt(t.get('validation_average_precision'), '.3f')}" for t in trials)
         assert kept_weighting(trials, "planning") == chosen, f"cell {cell['method']} {cell['layout']} {cell['size']}"
         rows.append(f"| {cell['method']} | {cell['task']} | {cell['layout']} | {cell['size']} | {cell['seed']} "
-                    f"| {candidates} | {chosen:g} | {q_precision:g} | {cell.get('cpu', '—')} |")
+                    f"| {candidates} | {chosen:g} | {q_precision:g} | {cell_cpu(cell)} |")
     summary = (f"{len(rows)} planning-selected cells: average precision alone would have chosen another weighting "
                f"in {split}; no candidate planned a validation episode in {never_planned} (average precision decided).")
     return "\n".join(header + rows) + "\n\n" + summary + "\n"

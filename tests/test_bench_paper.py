@@ -625,14 +625,15 @@ def test_the_trials_table_says_where_planning_and_average_precision_part() -> No
 
     cells = [cell(0, 1.0, [(0.0, 0.0, 0.5), (0.5, 0.6, 1.0), (1.0, 0.9, 1.0)]),   # planning parts from AP (0.5)
              cell(1, 0.5, [(0.0, 0.0, 0.1), (0.5, 0.0, 0.3), (1.0, 0.0, None)]),  # nothing planned: AP decides
-             cell(2, 0.0, [(0.0, 0.2, 0.1), (0.5, 0.2, 0.1), (1.0, 0.1, 0.1)]),   # ties: the first
+             {**cell(2, 0.0, [(0.0, 0.2, 0.1), (0.5, 0.2, 0.1), (1.0, 0.1, 0.1)]),  # ties: the first
+              "cpu_id": "family 26 model 2 stepping 1"},
              {**fake_result(300), "method": "lstm", "task": "painting", "layout": 0, "size": 3, "seed": 0,
               "details": {"config": {"reward_weighting": 1.0}, "trials": [{"reward_weighting": 1.0}]}}]  # AP-selected
     lines = paper_layouts.trial_lines(cells).splitlines()
     assert lines[2] == ("| gru | painting | 0 | 3 | 0 | 0: 0.00 / 0.500, 0.5: 0.60 / 1.000, 1: 0.90 / 1.000 "
                         "| 1 | 0.5 | X |")
     assert lines[3].endswith("| 0.5 | 0.5 | X |") and "1: 0.00 / —" in lines[3]
-    assert lines[4].endswith("| 0 | 0 | X |")
+    assert lines[4].endswith("| 0 | 0 | X (family 26 model 2 stepping 1) |")  # the CPU as paper_compare names it
     assert lines[-1] == ("3 planning-selected cells: average precision alone would have chosen another weighting "
                          "in 1; no candidate planned a validation episode in 1 (average precision decided).")
     with pytest.raises(AssertionError):  # a chosen weighting the recorded trials do not explain
