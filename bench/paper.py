@@ -169,7 +169,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
     torch.set_num_threads(1)
     store = CellStore(out)
     setup = setup_of(config)
-    cpu, cpu_identity = cpu_name(), cpu_id()
+    cpu = cpu_record()
     streams = seeds_of(seed)
     keys = [CellKey(m, task, layout, n, seed) for m in config.methods for n in config.sizes]
     missing = store.missing(keys)
@@ -190,7 +190,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
             else:
                 result = run_baseline(method, task, layout, train, held_out, setup, seed)
             result["cell_seconds"] = time.perf_counter() - started
-            result["cpu"], result["cpu_id"] = cpu, cpu_identity
+            result.update(cpu)
             store.write(key, result)
             counts["run"] += 1
             log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
@@ -204,7 +204,7 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
         started = time.perf_counter()
         for size, result in run_modelfree(method, task, layout, seed, todo, setup).items():
             result["cell_seconds"] = time.perf_counter() - started
-            result["cpu"], result["cpu_id"] = cpu, cpu_identity
+            result.update(cpu)
             store.write(CellKey(method, task, layout, size, seed), result)
             counts["run"] += 1
             log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
@@ -257,6 +257,12 @@ def cpu_id(cpuinfo: str | None = None) -> str:
     return " ".join(f"{label} {fields[key]}" for key, label in CPU_ID_FIELDS.items() if key in fields)
 
 
+def cpu_record() -> dict[str, str]:
+    """What cells and a run's ``machine`` record of the CPU (``cpu`` and ``cpu_id``, read back by
+    :func:`bench.paper_metrics.cell_cpu`)."""
+    return {"cpu": cpu_name(), "cpu_id": cpu_id()}
+
+
 @contextmanager
 def one_torch_thread() -> Iterator[None]:
     """Torch on one thread inside the block, the caller's thread count back after it (also on an exception)."""
@@ -297,7 +303,7 @@ def machine(git_at_start: dict[str, Any]) -> dict[str, Any]:
     """Where the run ran. Its code is the tree's at the start (the worker processes import it then), so
     ``git_commit`` and ``git_dirty`` are ``git_at_start``'s; ``git_at_end`` is added where the tree changed
     during the run (a commit, or an edit left uncommitted), so that such a change is not taken for the run's."""
-    record = {"nproc": os.cpu_count(), "cpu": cpu_name(), "cpu_id": cpu_id(), "platform": platform.platform(),
+    record = {"nproc": os.cpu_count(), **cpu_record(), "platform": platform.platform(),
               "python": platform.python_version(), "torch": torch.__version__,
               "torch_threads": torch.get_num_threads(), **git_at_start}
     at_end = git_state()

@@ -52,7 +52,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.paper import FULL, cpu_id, cpu_name, label, one_torch_thread, setup_of  # noqa: E402
+from bench.paper import FULL, cpu_record, label, one_torch_thread, setup_of  # noqa: E402
 from bench.paper_delays import add_cache_argument, exploration_data  # noqa: E402
 from bench.paper_metrics import CellKey, cell_cpu  # noqa: E402
 from bench.paper_runs import (  # noqa: E402
@@ -530,8 +530,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         plot(summary, args.plot)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["python", "bench/paper_probe.py", *(sys.argv[1:] if argv is None else argv)])
-    doc = {"command": command, "cpu": cpu_name(), "cpu_id": cpu_id(), "cem": cem.__dict__, "summary": summary,
-           "rows": rows}
+    doc = {"command": command, **cpu_record(), "cem": cem.__dict__, "summary": summary, "rows": rows}
     args.out.write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return 0
 

@@ -172,7 +172,7 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
     store.write(CellKey("proposed", "painting", 0, 3, 0), legacy)
     summary = paper.aggregate(config, tmp_path)
     assert summary["cells"] == {"expected": 12, "found": 12}
-    this_cpu = cell_cpu({"cpu": paper.cpu_name(), "cpu_id": paper.cpu_id()})
+    this_cpu = cell_cpu(paper.cpu_record())
     assert summary["cell_cpus"] == {this_cpu: 11, "unrecorded": 1}
     assert summary["first_95"]["painting"]["proposed"] is not None
     text = paper.markdown(summary)
