@@ -17,7 +17,8 @@ is one JSON file under ``DIR/cells/`` (skipped on restart); the collected data i
 ``DIR/data/``. At the end everything is aggregated into ``DIR/../<name of DIR>.json`` (default
 ``bench/results/paper.json``) and ``.md``, with plots ``docs/img/results_<name of DIR>_<task>.png``.
 A directory belongs to one configuration (``DIR/config.json``); another configuration needs another
-``--out``.
+``--out``. ``--also-selection RULE=DIR`` gives a second selection rule's cells from the same trained
+candidates (world-model baselines): a model both rules keep is tested once.
 """
 
 from __future__ import annotations
@@ -145,34 +146,49 @@ def log(message: str) -> None:
 
 
 # -- running the grid ------------------------------------------------------------------------------
-def run_grid(config: PaperConfig, out: Path, workers: int = 1) -> dict[str, int]:
+def run_grid(config: PaperConfig, out: Path, workers: int = 1, also: dict[str, Path] | None = None
+             ) -> dict[str, int]:
     """Run every missing cell of ``config`` under ``out``; returns counts of cells run and skipped.
 
+    ``also`` maps further selection rules to directories of their own: each baseline cell's candidates
+    are trained once and every rule's choice is tested there (:func:`bench.paper_runs.run_baseline_rules`).
     The ``(seed, task, layout)`` groups are independent; ``workers > 1`` runs them in that many processes.
     """
     groups = [(seed, task, layout) for seed in config.seeds for task in config.tasks for layout in config.layouts]
+    args = [(config, out, *g, also or {}) for g in groups]
     if workers > 1 and len(groups) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(min(workers, len(groups)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(run_group, *zip(*[(config, out, *g) for g in groups], strict=True)))
+            results = list(pool.map(run_group, *zip(*args, strict=True)))
     else:
-        results = [run_group(config, out, *g) for g in groups]
+        results = [run_group(*a) for a in args]
     return {"run": sum(r["run"] for r in results), "skipped": sum(r["skipped"] for r in results)}
 
 
-def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int) -> dict[str, int]:
-    """Every missing cell of one ``(seed, task, layout)``: all sizes of every method."""
-    from bench.paper_runs import cached_dataset, prefix, run_baseline, run_modelfree, run_proposed, seeds_of
+def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int,
+              also: dict[str, Path] | None = None) -> dict[str, int]:
+    """Every missing cell of one ``(seed, task, layout)``: all sizes of every method (and of every rule
+    in ``also``, in its directory; a cell counts as run where any of its directories lacked it)."""
+    from bench.paper_runs import (
+        cached_dataset,
+        prefix,
+        run_baseline,
+        run_baseline_rules,
+        run_modelfree,
+        run_proposed,
+        seeds_of,
+    )
 
     torch.set_num_threads(1)
     store = CellStore(out)
+    stores = {config.selection: store, **{rule: CellStore(path) for rule, path in (also or {}).items()}}
     setup = setup_of(config)
     cpu = cpu_record()
     streams = seeds_of(seed)
     keys = [CellKey(m, task, layout, n, seed) for m in config.methods for n in config.sizes]
-    missing = store.missing(keys)
+    missing = [k for k in keys if any(not s.done(k) for s in stores.values())]
     counts = {"run": 0, "skipped": len(keys) - len(missing)}
     if not missing:
         return counts
@@ -182,19 +198,25 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int)
         train = prefix(data, size)
         for method in [m for m in config.methods if m not in MODEL_FREE]:
             key = CellKey(method, task, layout, size, seed)
-            if store.done(key):
+            if key not in missing:
                 continue
             started = time.perf_counter()
             if method == "proposed":
-                result = run_proposed(task, layout, train, held_out, setup, seed)
+                results = {config.selection: run_proposed(task, layout, train, held_out, setup, seed)}
+            elif len(stores) > 1:
+                results = run_baseline_rules(method, task, layout, train, held_out, setup, seed, list(stores))
             else:
-                result = run_baseline(method, task, layout, train, held_out, setup, seed)
-            result["cell_seconds"] = time.perf_counter() - started
-            result.update(cpu)
-            store.write(key, result)
+                results = {config.selection: run_baseline(method, task, layout, train, held_out, setup, seed)}
+            seconds = time.perf_counter() - started
+            for rule, result in results.items():
+                result["cell_seconds"] = seconds
+                result.update(cpu)
+                if not stores[rule].done(key):
+                    stores[rule].write(key, result)
             counts["run"] += 1
-            log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {summary_line(result)} "
-                f"({result['cell_seconds']:.0f}s)")
+            shown = ("; ".join(f"{rule}: {summary_line(r)}" for rule, r in results.items()) if len(results) > 1
+                     else summary_line(results[config.selection]))
+            log(f"{method:16s} {task:8s} l{layout} n{size:<4d} s{seed}: {shown} ({seconds:.0f}s)")
     for method in [m for m in config.methods if m in MODEL_FREE]:
         steps = {n: prefix(data, n).n_steps for n in config.sizes}
         todo = {n: s for n, s in steps.items() if not store.done(CellKey(method, task, layout, n, seed))
@@ -515,7 +537,7 @@ def shown_path(path: Path) -> str:
 
 
 # -- the command -----------------------------------------------------------------------------------
-def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
+def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int, dict[str, Path]]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="the small grid (under 10 minutes on 2 cores)")
     parser.add_argument("--out", type=Path, default=None,
@@ -536,6 +558,9 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
                         help="what picks a baseline's reward weighting (default average_precision)")
     parser.add_argument("--validation-episodes", type=int, default=None,
                         help="simulator episodes planned per candidate weighting with --selection planning")
+    parser.add_argument("--also-selection", action="append", default=[], metavar="RULE=DIR",
+                        help="also test the weighting RULE would choose from the same trained candidates, its cells "
+                             "in DIR (world-model baselines only; repeatable)")
     parser.add_argument("--modelfree-max-steps", type=int, default=None)
     parser.add_argument("--discovery", type=json.loads, default=None, metavar="JSON",
                         help='options of the proposed method\'s discovery, e.g. \'{"guard": "crossfit"}\'')
@@ -580,7 +605,31 @@ def parse(argv: Sequence[str] | None) -> tuple[PaperConfig, Path, Path, int]:
                        reserved=("max_epochs", "reward_weighting"), owner="--max-epochs' and --weightings'")
     out = args.out or REPO / "bench" / "results" / ("paper-quick" if args.quick else "paper")
     workers = args.workers if args.workers is not None else (2 if args.quick else 1)
-    return config, out, args.plots, max(1, workers)
+    return config, out, args.plots, max(1, workers), _also_selections(parser, args.also_selection, config, out)
+
+
+def _also_selections(parser: argparse.ArgumentParser, specs: list[str], config: PaperConfig, out: Path
+                     ) -> dict[str, Path]:
+    """``--also-selection RULE=DIR`` options as ``{rule: directory}``; usage errors for a rule that is not
+    one, repeats the run's own or another's, a directory that is the run's or another rule's, and methods
+    that choose no weighting."""
+    also: dict[str, Path] = {}
+    for spec in specs:
+        rule, sep, directory = spec.partition("=")
+        if not sep or not directory:
+            parser.error(f"--also-selection: {spec!r} is not RULE=DIR")
+        if rule not in SELECTIONS:
+            parser.error(f"--also-selection: {rule!r} is not one of {', '.join(SELECTIONS)}")
+        if rule == config.selection or rule in also:
+            parser.error(f"--also-selection: {rule} is already this run's selection or given twice")
+        path = Path(directory)
+        if path.resolve() in {p.resolve() for p in (out, *also.values())}:
+            parser.error(f"--also-selection: {directory} is already this run's --out or another rule's")
+        also[rule] = path
+    if also and any(m not in BASELINES for m in config.methods):
+        parser.error("--also-selection: only world-model baselines choose a weighting; "
+                     f"not {', '.join(m for m in config.methods if m not in BASELINES)}")
+    return also
 
 
 def _check_options(parser: argparse.ArgumentParser, flag: str, options: dict[str, Any],
@@ -625,24 +674,36 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def benchmark(argv: Sequence[str] | None) -> int:
-    config, out, plots, workers = parse(argv)
+    config, out, plots, workers, also = parse(argv)
     check_directory(config, out)
+    for rule, directory in also.items():
+        check_directory(replace(config, selection=rule), directory)
     git_at_start = git_state()
     started = time.perf_counter()
-    log(f"paper benchmark -> {out}")
-    counts = run_grid(config, out, workers)
+    log(f"paper benchmark -> {out}" + "".join(f", {rule} -> {d}" for rule, d in also.items()))
+    counts = run_grid(config, out, workers, also)
+    run = {**counts, "workers": workers, "wall_seconds": time.perf_counter() - started,
+           "command": shlex.join(["python", "bench/paper.py", *(sys.argv[1:] if argv is None else argv)])}
+    if also:
+        run["also_selection"] = {rule: shown_path(d) for rule, d in also.items()}
+    for rule, directory in {config.selection: out, **also}.items():
+        report(replace(config, selection=rule), directory, plots, git_at_start,
+               run if directory == out else {**run, "also_of": shown_path(out)})
+    log(f"{counts['run']} cells run, {counts['skipped']} skipped, {run['wall_seconds']:.0f}s")
+    return 0
+
+
+def report(config: PaperConfig, out: Path, plots: Path, git_at_start: dict[str, Any], run: dict[str, Any]) -> None:
+    """Write ``out``'s summary (JSON and Markdown beside it, and its plots) and print the Markdown."""
     summary = aggregate(config, out)
     summary["machine"] = machine(git_at_start)
-    summary["run"] = {**counts, "workers": workers, "wall_seconds": time.perf_counter() - started,
-                      "command": shlex.join(["python", "bench/paper.py", *(sys.argv[1:] if argv is None else argv)])}
+    summary["run"] = run
     summary["plots"] = plot(summary, lambda task: plots / f"results_{out.name.replace('-', '_')}_{task}.png")
     target = out.parent / f"{out.name}.json"
     target.write_text(json.dumps(summary, indent=1))
     (out.parent / f"{out.name}.md").write_text(markdown(summary))
-    log(f"{counts['run']} cells run, {counts['skipped']} skipped, {summary['run']['wall_seconds']:.0f}s; "
-        f"wrote {target} and {out.parent / (out.name + '.md')}")
+    log(f"wrote {target} and {out.parent / (out.name + '.md')}")
     print(markdown(summary))
-    return 0
 
 
 if __name__ == "__main__":

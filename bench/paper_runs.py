@@ -303,8 +303,23 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
                  seed: int) -> dict:
     """Train ``name`` per candidate weighting, keep the best (``setup.selection``) on its early-stopping
     episodes (the first on ties), test it."""
-    trials = []
-    best: tuple[tuple[float, ...], SequenceWorldModel] | None = None
+    return run_baseline_rules(name, task, layout, train, held_out, setup, seed, (setup.selection,))[setup.selection]
+
+
+def run_baseline_rules(name: str, task: str, layout: int, train: Dataset, held_out: Dataset, setup: Setup,
+                       seed: int, selections: Sequence[str]) -> dict[str, dict]:
+    """The cell each rule of ``selections`` gives from one training of the candidates: ``{rule: cell}``.
+
+    Every candidate weighting is trained once (and planned on the validation episodes if a rule is
+    ``planning``); each rule keeps its best (the first on ties) and that model is tested. Training and
+    planning are seeded apart from each other, so a rule's cell is the one a run of that rule alone
+    gives. A model two rules choose is tested once: the later rule's cell is the earlier one's, marked
+    ``"shared_test": earlier rule``.
+    """
+    if not selections or len(set(selections)) != len(selections):
+        raise ValueError(f"selections must be distinct and at least one, got {list(selections)!r}")
+    trials: list[dict[str, Any]] = []
+    scored: list[tuple[dict[str, float | None], SequenceWorldModel]] = []
     for q in setup.weightings:
         config = baseline_config(name, setup, q)
         t = time.perf_counter()
@@ -312,26 +327,38 @@ def run_baseline(name: str, task: str, layout: int, train: Dataset, held_out: Da
         seconds = time.perf_counter() - t
         scores = validation_scores(model, train, seed)
         trial: dict[str, Any] = {"reward_weighting": q}
-        if setup.selection == "planning":
+        if "planning" in selections:
             planned = cem_success(model, task, layout, replace(setup, test_episodes=setup.validation_episodes),
                                   seed, seeds_of(seed)["validation"], False)
             scores["planning"] = planned["rate"]
             trial["validation_planning_seconds"] = planned["seconds"]
-        score = selection_score(scores, setup.selection)
         trials.append({**trial, **{f"validation_{k}": v for k, v in scores.items()},
                        "train_seconds": seconds, "epochs": model.report.epochs if model.report else None,
                        "best_epoch": model.report.best_epoch if model.report else None})
-        if best is None or score > best[0]:
-            best = (score, model)
-    assert best is not None
-    model = best[1]
+        scored.append((scores, model))
+    cells: dict[str, dict] = {}
+    tested: dict[int, str] = {}  # candidate index -> the first rule that tested it
+    for rule in selections:
+        # max() keeps the first of equal scores: the first weighting on ties.
+        best = max(range(len(scored)), key=lambda i: selection_score(scored[i][0], rule))
+        if best in tested:
+            cells[rule] = {**cells[tested[best]], "shared_test": tested[best]}
+            continue
+        tested[best] = rule
+        cells[rule] = evaluate_choice(scored[best][1], task, layout, train, held_out, setup, seed, trials, trials[best])
+    return cells
+
+
+def evaluate_choice(model: SequenceWorldModel, task: str, layout: int, train: Dataset, held_out: Dataset,
+                  setup: Setup, seed: int, trials: list[dict[str, Any]], chosen: dict[str, Any]) -> dict:
+    """The cell of a chosen candidate: reward recall / precision on ``held_out``, CEM success (and with the
+    optimal path if ``setup.oracle``) on the test episodes."""
     probs, _ = model.predict_dataset(held_out)
     table = reward_table(held_out.rewards, predicted_values(probs, model.reward_support), REWARD_VALUES)
     test_seed = seeds_of(seed)["test"]
     success = {"cem": cem_success(model, task, layout, setup, seed, test_seed, False)}
     if setup.oracle:
         success["cem_oracle"] = cem_success(model, task, layout, setup, seed, test_seed, True)
-    chosen = next(t for t in trials if t["reward_weighting"] == model.config.reward_weighting)
     return {
         "steps": train.n_steps,
         "reward": table,

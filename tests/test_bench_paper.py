@@ -197,6 +197,40 @@ def test_a_model_free_run_reports_no_reward_table(tmp_path: Path, monkeypatch: p
     assert "| A2C | 1.00 (" in text
 
 
+class StandInBaseline:
+    """A trained baseline of weighting q on the early-stopping episodes: q = 0 never puts reward 1 above 1/2
+    and ranks one rewarded step first; q > 0 ranks every rewarded step first but puts 1 above 1/2 everywhere."""
+
+    reward_support = [0.0, 1.0]
+    report = None
+
+    def __init__(self, q: float) -> None:
+        self.config = runs.make_config("gru", max_epochs=1, reward_weighting=q)
+
+    def predict_dataset(self, ds: Any) -> tuple[np.ndarray, None]:
+        positive = ds.rewards == 1.0
+        if self.config.reward_weighting == 0.0:
+            p1 = np.full(positive.size, 0.1)
+            p1[np.flatnonzero(positive)[:1]] = 0.3
+        else:
+            p1 = np.where(positive, 0.95, 0.6)
+        return np.stack([1 - p1, p1], axis=1), None
+
+
+def stand_in_baselines(monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, int, int]]:
+    """Stand-in training (:class:`StandInBaseline`) and planning (q = 0 succeeds in half the episodes,
+    others in a quarter); returns the list the planner appends ``(q, episodes, episode seed)`` to."""
+    monkeypatch.setattr(runs, "train_baseline", lambda name, train, cfg, seed: StandInBaseline(cfg.reward_weighting))
+    planned: list[tuple[float, int, int]] = []
+
+    def planner(model, task, layout, setup, seed, episode_seed, oracle):
+        planned.append((model.config.reward_weighting, setup.test_episodes, episode_seed))
+        return {"rate": 0.5 if model.config.reward_weighting == 0.0 else 0.25, "seconds": 0.0}
+
+    monkeypatch.setattr(runs, "cem_success", planner)
+    return planned
+
+
 @pytest.mark.parametrize(("selection", "chosen"), [("average_precision", 1.0), ("macro_f1", 0.0), ("planning", 0.0)])
 def test_a_baseline_weighting_is_chosen_by_the_selection_score(selection, chosen, monkeypatch) -> None:
     """Stand-in models on the early-stopping episodes (P rewarded steps, N others). q = 0 never puts
@@ -211,30 +245,7 @@ def test_a_baseline_weighting_is_chosen_by_the_selection_score(selection, chosen
     n_pos, n_neg = int((rewards == 1).sum()), int((rewards != 1).sum())
     assert n_pos >= 2 and n_neg > n_pos
 
-    class StandIn:
-        reward_support = [0.0, 1.0]
-        report = None
-
-        def __init__(self, q: float) -> None:
-            self.config = runs.make_config("gru", max_epochs=1, reward_weighting=q)
-
-        def predict_dataset(self, ds: Any) -> tuple[np.ndarray, None]:
-            positive = ds.rewards == 1.0
-            if self.config.reward_weighting == 0.0:
-                p1 = np.full(positive.size, 0.1)
-                p1[np.flatnonzero(positive)[0]] = 0.3
-            else:
-                p1 = np.where(positive, 0.95, 0.6)
-            return np.stack([1 - p1, p1], axis=1), None
-
-    monkeypatch.setattr(runs, "train_baseline", lambda name, train, cfg, seed: StandIn(cfg.reward_weighting))
-    planned: list[tuple[float, int, int]] = []
-
-    def planner(model, task, layout, setup, seed, episode_seed, oracle):
-        planned.append((model.config.reward_weighting, setup.test_episodes, episode_seed))
-        return {"rate": 0.5 if model.config.reward_weighting == 0.0 else 0.25, "seconds": 0.0}
-
-    monkeypatch.setattr(runs, "cem_success", planner)
+    planned = stand_in_baselines(monkeypatch)
     setup = runs.Setup(test_episodes=7, held_out_episodes=1, max_epochs=1, cem=paper.CEMConfig(),
                        weightings=(0.0, 1.0), selection=selection, validation_episodes=3, oracle=False)
     result = runs.run_baseline("gru", "painting", 0, data, data, setup, 0)
@@ -250,6 +261,84 @@ def test_a_baseline_weighting_is_chosen_by_the_selection_score(selection, chosen
     assert trials[0.0]["validation_average_precision"] == pytest.approx(1 / n_pos + (n_pos - 1) / (n_neg + n_pos))
     assert trials[1.0]["validation_average_precision"] == 1.0
     assert result["details"]["config"]["reward_weighting"] == chosen
+
+
+def test_rules_share_one_training_and_each_gets_the_cell_a_run_of_it_alone_gives(monkeypatch) -> None:
+    data = generate(GridTask.painting(), 40, seed=0)
+    planned = stand_in_baselines(monkeypatch)
+
+    def setup(selection: str) -> runs.Setup:
+        return runs.Setup(test_episodes=7, held_out_episodes=1, max_epochs=1, cem=paper.CEMConfig(),
+                          weightings=(0.0, 1.0), selection=selection, validation_episodes=3, oracle=False)
+
+    rules = ("planning", "average_precision", "macro_f1")  # choose q = 0, 1 and 0 (the test above)
+    cells = runs.run_baseline_rules("gru", "painting", 0, data, data, setup("planning"), 0, rules)
+    validation_seed, test_seed = runs.seeds_of(0)["validation"], runs.seeds_of(0)["test"]
+    # Each candidate planned once on the validation episodes; q = 0 and q = 1 tested once each.
+    assert planned == [(0.0, 3, validation_seed), (1.0, 3, validation_seed), (0.0, 7, test_seed), (1.0, 7, test_seed)]
+    assert cells["macro_f1"]["shared_test"] == "planning"
+    assert "shared_test" not in cells["planning"] and "shared_test" not in cells["average_precision"]
+
+    def scores(cell: dict[str, Any]) -> list[dict[str, Any]]:
+        return [{k: v for k, v in t.items() if "planning" not in k and k != "train_seconds"}
+                for t in cell["details"]["trials"]]
+
+    for rule in rules:
+        alone = runs.run_baseline("gru", "painting", 0, data, data, setup(rule), 0)
+        got = cells[rule]
+        assert got["details"]["config"] == alone["details"]["config"]
+        assert (got["success"], got["reward"], got["steps"]) == (alone["success"], alone["reward"], alone["steps"])
+        assert scores(got) == scores(alone)
+    with pytest.raises(ValueError, match="distinct"):
+        runs.run_baseline_rules("gru", "painting", 0, data, data, setup("planning"), 0, ("planning", "planning"))
+
+
+def test_a_run_also_writes_another_rules_cells_and_resumes_either(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(runs, "cached_dataset",
+                        lambda cache, task, layout, n, seed: generate(GridTask.painting(), n, seed=seed))
+    planned = stand_in_baselines(monkeypatch)
+    primary, other = tmp_path / "planning", tmp_path / "ap"
+    argv = ["--out", str(primary), "--plots", str(tmp_path), "--tasks", "painting", "--layouts", "0", "--sizes", "40",
+            "--seeds", "0", "--methods", "gru", "--test-episodes", "7", "--held-out-episodes", "3",
+            "--weightings", "0", "1", "--selection", "planning", "--validation-episodes", "3",
+            "--also-selection", f"average_precision={other}"]
+    assert paper.main(argv) == 0
+    key = CellKey("gru", "painting", 0, 40, 0)
+    chosen = {d.name: CellStore(d).read(key)["details"]["config"]["reward_weighting"] for d in (primary, other)}
+    assert chosen == {"planning": 0.0, "ap": 1.0}
+    assert json.loads((other / "config.json").read_text())["selection"] == "average_precision"
+    assert json.loads((primary / "config.json").read_text())["selection"] == "planning"
+    summary = json.loads((tmp_path / "ap.json").read_text())
+    assert summary["cells"] == {"expected": 1, "found": 1} and summary["run"]["also_of"] == str(primary)
+    assert json.loads((tmp_path / "planning.json").read_text())["run"]["also_selection"] == {
+        "average_precision": str(other)}
+    # Nothing missing: nothing trained or planned. A cell lost from the other directory alone is
+    # made again there; the primary cell is left as it was.
+    planned.clear()
+    assert paper.main(argv) == 0 and planned == []
+    kept = CellStore(primary).path(key).read_bytes()
+    lost = CellStore(other).read(key)
+    CellStore(other).path(key).unlink()
+    assert paper.main(argv) == 0 and planned
+    again = CellStore(other).read(key)
+    assert CellStore(primary).path(key).read_bytes() == kept
+    assert (again["success"], again["reward"]) == (lost["success"], lost["reward"])
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--also-selection", "average_precision"], "is not RULE=DIR"),
+    (["--also-selection", "best=elsewhere"], "is not one of"),
+    (["--also-selection", "planning=elsewhere"], "already this run's selection"),
+    (["--also-selection", "macro_f1=a", "--also-selection", "macro_f1=b"], "given twice"),
+    (["--also-selection", "macro_f1=here"], "already this run's --out"),
+    (["--also-selection", "macro_f1=a", "--also-selection", "average_precision=a"], "another rule's"),
+    (["--also-selection", "macro_f1=a", "--methods", "gru", "proposed"], "only world-model baselines"),
+])
+def test_an_also_selection_that_cannot_be_run_is_a_usage_error(extra, message, capsys) -> None:
+    argv = ["--out", "here", "--methods", "gru", "--selection", "planning"]
+    with pytest.raises(SystemExit):
+        paper.parse([*argv, *extra])
+    assert message in capsys.readouterr().err
 
 
 def test_an_unknown_selection_is_refused() -> None:
@@ -407,8 +496,9 @@ def test_quick_is_smaller_than_full_in_every_dimension() -> None:
     assert len(quick.layouts) < len(full.layouts) and len(quick.sizes) < len(full.sizes)
     assert len(quick.seeds) < len(full.seeds) and quick.test_episodes < full.test_episodes
     assert set(quick.methods) == set(full.methods) == set(paper.METHODS)
-    config, out, _, workers = paper.parse(["--quick", "--sizes", "7", "9", "--methods", "lstm"])
+    config, out, _, workers, also = paper.parse(["--quick", "--sizes", "7", "9", "--methods", "lstm"])
     assert config.sizes == (7, 9) and config.methods == ("lstm",) and out.name == "paper-quick" and workers == 2
+    assert also == {}
 
 
 class BatchScripted:
