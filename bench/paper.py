@@ -174,7 +174,6 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int,
     from bench.paper_runs import (
         cached_dataset,
         prefix,
-        run_baseline,
         run_baseline_rules,
         run_modelfree,
         run_proposed,
@@ -203,10 +202,8 @@ def run_group(config: PaperConfig, out: Path, seed: int, task: str, layout: int,
             started = time.perf_counter()
             if method == "proposed":
                 results = {config.selection: run_proposed(task, layout, train, held_out, setup, seed)}
-            elif len(stores) > 1:
+            else:  # one training of the candidates gives every rule's cell (the run's own rule first)
                 results = run_baseline_rules(method, task, layout, train, held_out, setup, seed, list(stores))
-            else:
-                results = {config.selection: run_baseline(method, task, layout, train, held_out, setup, seed)}
             seconds = time.perf_counter() - started
             for rule, result in results.items():
                 result["cell_seconds"] = seconds

@@ -350,7 +350,7 @@ def run_baseline_rules(name: str, task: str, layout: int, train: Dataset, held_o
 
 
 def evaluate_choice(model: SequenceWorldModel, task: str, layout: int, train: Dataset, held_out: Dataset,
-                  setup: Setup, seed: int, trials: list[dict[str, Any]], chosen: dict[str, Any]) -> dict:
+                    setup: Setup, seed: int, trials: list[dict[str, Any]], chosen: dict[str, Any]) -> dict:
     """The cell of a chosen candidate: reward recall / precision on ``held_out``, CEM success (and with the
     optimal path if ``setup.oracle``) on the test episodes."""
     probs, _ = model.predict_dataset(held_out)

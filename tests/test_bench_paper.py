@@ -148,8 +148,8 @@ def test_resume_skips_finished_cells(tmp_path: Path, monkeypatch: pytest.MonkeyP
                         lambda cache, task, layout, n, seed: generate(GridTask.painting(), n, seed=seed))
     monkeypatch.setattr(runs, "run_proposed", lambda task, layout, train, held, setup, seed: (
         calls.append(("proposed", layout, train.n_episodes, seed)) or fake_result(train.n_steps)))
-    monkeypatch.setattr(runs, "run_baseline", lambda name, task, layout, train, held, setup, seed: (
-        calls.append((name, layout, train.n_episodes, seed)) or fake_result(train.n_steps)))
+    monkeypatch.setattr(runs, "run_baseline_rules", lambda name, task, layout, train, held, setup, seed, rules: (
+        calls.append((name, layout, train.n_episodes, seed)) or {rule: fake_result(train.n_steps) for rule in rules}))
     monkeypatch.setattr(runs, "run_modelfree", lambda algo, task, layout, seed, checkpoints, setup: (
         calls.append((algo, layout, tuple(sorted(checkpoints)), seed))
         or {n: fake_result(s) for n, s in checkpoints.items()}))
