@@ -83,7 +83,7 @@ def cell_lines(cells: Iterable[Mapping[str, Any]]) -> str:
 
 
 def kept_weighting(trials: Sequence[Mapping[str, Any]], selection: str) -> float:
-    """The weighting ``paper_runs.run_baseline`` keeps among a cell's recorded ``trials`` under ``selection``
+    """The weighting ``paper_runs.run_baseline_rules`` keeps among a cell's recorded ``trials`` under ``selection``
     (the first of the best, as ``max`` returns it)."""
     from bench.paper_runs import selection_score  # torch and the models only when asked for
 

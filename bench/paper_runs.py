@@ -2,10 +2,11 @@
 
 * :func:`run_proposed` -- discover memory units, fit the DBN, plan by value iteration (as
   ``service/demo.py``); optionally also through the CEM planner the baselines use.
-* :func:`run_baseline` -- train a world-model baseline (``model.baselines``) for each
-  candidate reward weighting, keep the one whose reward probabilities rank its own
-  early-stopping episodes' rewarded steps best (average precision; macro-F1 of the most
-  probable value in the first runs), plan with batched CEM, with and without the optimal path seeded.
+* :func:`run_baseline_rules` -- train a world-model baseline (``model.baselines``) for each
+  candidate reward weighting, keep, for each selection rule, the one that scores best on its own
+  early-stopping episodes (average precision of the rewarded steps, macro-F1 of the most probable
+  value, or planning success in validation episodes), plan with batched CEM, with and without the
+  optimal path seeded; :func:`run_baseline` is its one-rule case.
 * :func:`run_modelfree` -- RecurrentPPO (LSTM) or A2C in the MuJoCo task, evaluated at the
   step counts of the data sizes (one training run per task, layout and seed).
 
